@@ -1,0 +1,51 @@
+"""Command-line entry point ``avatar-pipeline``.
+
+Each command lives in a module listed in ``COMMAND_MODULES`` that defines
+``register(subparsers)``; the parser it adds sets ``func=callable(args) -> int``.
+Exit codes (the contract in DESIGN.md): 0 ok, 1 a budget gate or image diff failed,
+2 bad input, always as one line naming the file and the place.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from pipeline.errors import InputError
+
+COMMAND_MODULES = [
+    "pipeline.commands",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="avatar-pipeline", description="Turn offline-quality glTF avatars into real-time avatars.")
+    sub = p.add_subparsers(dest="command", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return p
+
+
+class _Parser(argparse.ArgumentParser):
+    pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse: bad arguments are exit 2 already
+        return int(e.code or 0)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

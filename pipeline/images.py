@@ -1,0 +1,97 @@
+"""Encoded image helpers: sizes from headers, decode/encode to float RGBA arrays.
+
+Textures stay encoded in the :class:`~pipeline.asset.Asset` so that saving is
+lossless; ops decode only what they touch.  Decoding from memory uses Pillow (a
+dependency of imageio) because OpenImageIO's Python binding reads files, not
+bytes; file output for baked maps uses OpenImageIO (:func:`write_rgba`).
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+
+import numpy as np
+
+
+def image_size(data: bytes) -> tuple[int, int]:
+    """(width, height) of a PNG or JPEG from its header (no pixel decode)."""
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
+        w, h = struct.unpack(">II", data[16:24])
+        return int(w), int(h)
+    if data[:2] == b"\xff\xd8":
+        i = 2
+        while i + 9 < len(data):
+            if data[i] != 0xFF:
+                i += 1
+                continue
+            marker = data[i + 1]
+            if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+                h, w = struct.unpack(">HH", data[i + 5 : i + 9])
+                return int(w), int(h)
+            seg = struct.unpack(">H", data[i + 2 : i + 4])[0]
+            i += 2 + seg
+    from PIL import Image as _PIL
+
+    with _PIL.open(io.BytesIO(data)) as im:
+        return im.size
+
+
+def decode_rgba(data: bytes) -> np.ndarray:
+    """Decode PNG/JPEG bytes to an ``(h, w, 4)`` float32 array in [0, 1]."""
+    from PIL import Image as _PIL
+
+    with _PIL.open(io.BytesIO(data)) as im:
+        if im.mode in ("I;16", "I;16B", "I"):
+            arr = np.asarray(im, dtype=np.float32) / 65535.0
+            arr = np.repeat(arr[..., None], 3, axis=2)
+            return np.concatenate([arr, np.ones_like(arr[..., :1])], axis=2)
+        rgba = np.asarray(im.convert("RGBA"), dtype=np.float32) / 255.0
+    return rgba
+
+
+def encode_png(rgba: np.ndarray) -> bytes:
+    """Encode an ``(h, w, 3|4)`` float [0, 1] or uint8 array as PNG bytes (deterministic)."""
+    from PIL import Image as _PIL
+
+    arr = np.asarray(rgba)
+    if arr.dtype != np.uint8:
+        arr = np.clip(np.rint(arr * 255.0), 0, 255).astype(np.uint8)
+    mode = {3: "RGB", 4: "RGBA"}[arr.shape[2]] if arr.ndim == 3 else "L"
+    buf = io.BytesIO()
+    _PIL.fromarray(arr, mode=mode).save(buf, format="PNG", optimize=False, compress_level=6)
+    return buf.getvalue()
+
+
+def write_rgba(path, rgba: np.ndarray) -> None:
+    """Write an image file with OpenImageIO (8-bit), e.g. baked card maps or renders."""
+    import OpenImageIO as oiio
+
+    arr = np.asarray(rgba)
+    if arr.dtype != np.uint8:
+        arr = np.clip(np.rint(arr * 255.0), 0, 255).astype(np.uint8)
+    h, w = arr.shape[:2]
+    c = 1 if arr.ndim == 2 else arr.shape[2]
+    out = oiio.ImageOutput.create(str(path))
+    if out is None:
+        raise OSError(f"{path}: cannot create image: {oiio.geterror()}")
+    out.open(str(path), oiio.ImageSpec(w, h, c, oiio.UINT8))
+    out.write_image(np.ascontiguousarray(arr.reshape(h, w, c)))
+    out.close()
+
+
+def read_rgba(path) -> np.ndarray:
+    """Read an image file with OpenImageIO as ``(h, w, 4)`` float32 in [0, 1]."""
+    import OpenImageIO as oiio
+
+    buf = oiio.ImageBuf(str(path))
+    if buf.has_error:
+        raise OSError(f"{path}: {buf.geterror()}")
+    px = np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float32)
+    if px.ndim == 2:
+        px = px[..., None]
+    if px.shape[2] == 1:
+        px = np.repeat(px, 3, axis=2)
+    if px.shape[2] == 3:
+        px = np.concatenate([px, np.ones_like(px[..., :1])], axis=2)
+    return px[..., :4]
