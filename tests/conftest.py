@@ -1,0 +1,45 @@
+"""Shared fixtures: the real MakeHuman avatar (skipped when absent) and tiny built assets."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_ASSETS = REPO.parent / "shared" / "assets"
+MAKEHUMAN = SHARED_ASSETS / "makehuman_female" / "mh_female_ponytail.glb"
+REFERENCE = REPO / "assets_src" / "reference_avatar.glb"
+
+
+@pytest.fixture(scope="session")
+def makehuman_path() -> Path:
+    """Path of the shared CC0 MakeHuman avatar, or skip when ../shared/assets is absent."""
+    if not MAKEHUMAN.is_file():
+        pytest.skip(f"shared test data not present: {MAKEHUMAN} (a clone without ../shared/assets skips this)")
+    return MAKEHUMAN
+
+
+@pytest.fixture(scope="session")
+def reference_path() -> Path:
+    """Path of the project's generated reference avatar, or skip if not generated yet."""
+    if not REFERENCE.is_file():
+        pytest.skip(f"reference avatar not generated: {REFERENCE}")
+    return REFERENCE
+
+
+@pytest.fixture()
+def skinned_asset():
+    """A two-joint skinned strip with a morph target, built in code (no files)."""
+    from tests.builders import skinned_strip
+
+    return skinned_strip()
+
+
+@pytest.fixture()
+def rng():
+    return np.random.default_rng(0)
