@@ -284,10 +284,14 @@ def load(path) -> Asset:
 
 def _check_schema(path: Path, doc: dict) -> None:
     """Let pygltflib's schema classes parse the document, for structure errors."""
+    import warnings
+
     import pygltflib
 
     try:
-        pygltflib.GLTF2.from_dict(doc)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pygltflib.GLTF2.from_dict(doc)
     except Exception as e:  # noqa: BLE001 - report whatever the schema layer rejects
         raise InputError(path, "document", f"not a valid glTF 2.0 document ({type(e).__name__}: {e})") from None
 
@@ -665,10 +669,14 @@ def _attr_order(name: str):
 
 def to_glb_bytes(asset: Asset) -> bytes:
     """Serialise to GLB bytes via pygltflib (the same input always gives the same bytes)."""
+    import warnings
+
     import pygltflib
 
     doc, blob = to_document(asset)
-    g = pygltflib.GLTF2.from_dict(doc)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        g = pygltflib.GLTF2.from_dict(doc)
     g.set_binary_blob(blob)
     return b"".join(g.save_to_bytes())
 

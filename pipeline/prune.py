@@ -1,0 +1,74 @@
+"""Drop what nothing uses any more (meshes, materials, textures, images, samplers).
+
+Ops that replace or remove geometry leave orphans behind; pruning them keeps texture
+memory honest in the budget and the output small.  Indices are remapped everywhere
+they appear.  Joints are never pruned (skins reference them).
+"""
+
+from __future__ import annotations
+
+from pipeline.asset import Asset
+
+
+def prune(asset: Asset) -> dict:
+    """Remove unused meshes/materials/textures/images/samplers; returns counts removed."""
+    used_meshes = sorted({n.mesh for n in asset.nodes if n.mesh is not None})
+    mesh_map = {old: new for new, old in enumerate(used_meshes)}
+    removed = {"meshes": len(asset.meshes) - len(used_meshes)}
+    asset.meshes = [asset.meshes[i] for i in used_meshes]
+    for n in asset.nodes:
+        if n.mesh is not None:
+            n.mesh = mesh_map[n.mesh]
+    used_mats = sorted({p.material for m in asset.meshes for p in m.primitives if p.material is not None})
+    mat_map = {old: new for new, old in enumerate(used_mats)}
+    removed["materials"] = len(asset.materials) - len(used_mats)
+    asset.materials = [asset.materials[i] for i in used_mats]
+    for m in asset.meshes:
+        for p in m.primitives:
+            if p.material is not None:
+                p.material = mat_map[p.material]
+    used_tex = sorted({ref.index for mat in asset.materials for ref in mat.texture_refs().values()} | _ext_texture_indices(asset))
+    tex_map = {old: new for new, old in enumerate(used_tex)}
+    removed["textures"] = len(asset.textures) - len(used_tex)
+    asset.textures = [asset.textures[i] for i in used_tex]
+    for mat in asset.materials:
+        for ref in mat.texture_refs().values():
+            ref.index = tex_map[ref.index]
+        _remap_ext_textures(mat.extensions, tex_map)
+    used_img = sorted({t.source for t in asset.textures if t.source is not None})
+    img_map = {old: new for new, old in enumerate(used_img)}
+    removed["images"] = len(asset.images) - len(used_img)
+    asset.images = [asset.images[i] for i in used_img]
+    used_smp = sorted({t.sampler for t in asset.textures if t.sampler is not None})
+    smp_map = {old: new for new, old in enumerate(used_smp)}
+    removed["samplers"] = len(asset.samplers) - len(used_smp)
+    asset.samplers = [asset.samplers[i] for i in used_smp]
+    for t in asset.textures:
+        if t.source is not None:
+            t.source = img_map[t.source]
+        if t.sampler is not None:
+            t.sampler = smp_map[t.sampler]
+    return removed
+
+
+def _walk_textureinfos(obj):
+    if isinstance(obj, dict):
+        if "index" in obj and isinstance(obj["index"], int) and any(k in obj for k in ("texCoord", "scale", "strength", "extensions")) or (set(obj) <= {"index", "texCoord", "scale", "strength", "extensions", "extras"} and "index" in obj):
+            yield obj
+        for v in obj.values():
+            if isinstance(v, (dict, list)):
+                yield from _walk_textureinfos(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _walk_textureinfos(v)
+
+
+def _ext_texture_indices(asset: Asset) -> set[int]:
+    """Textures referenced from material extensions (KHR_materials_* textureInfo objects)."""
+    return {ti["index"] for mat in asset.materials for ti in _walk_textureinfos(mat.extensions) if 0 <= ti["index"] < len(asset.textures)}
+
+
+def _remap_ext_textures(ext: dict, tex_map: dict[int, int]) -> None:
+    for ti in _walk_textureinfos(ext):
+        if ti["index"] in tex_map:
+            ti["index"] = tex_map[ti["index"]]

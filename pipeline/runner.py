@@ -1,0 +1,136 @@
+"""``run``: execute a recipe's steps, gate the output, write GLB and reports.
+
+Nothing is written until every step has succeeded: the output GLB, ``report.json``
+and ``report.html`` are written last, each atomically (temp file + rename), so a
+failed run leaves no half-written output.  A failing budget or validation still
+writes the outputs (so the report can be read) and exits 1.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from pipeline import gltf_io
+from pipeline.errors import InputError
+from pipeline.ops import load_ops
+from pipeline.ops.base import OpContext, OpError
+from pipeline.recipe import load_recipe, resolve_input, resolve_output
+from pipeline.select import select
+from pipeline.stats import measure, totals
+
+
+def _summary_line(label: str, t: dict) -> str:
+    return (
+        f"{label:<7} {t['triangles']:>8,} triangles  {t['vertices']:>8,} vertices  {t['draw_calls']:>3} draw calls  "
+        f"{t['materials']:>3} materials  {t['texture_mb']:>7.2f} MiB textures  {t['bones']:>4} bones"
+    )
+
+
+def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool = True) -> tuple[int, dict, Path]:
+    """Run a recipe; returns (exit code, report dict, output folder)."""
+    recipe_path = Path(recipe_path)
+    src = str(recipe_path)
+    rec, base = load_recipe(recipe_path)
+    in_path = resolve_input(rec, base, src)
+    out_dir = Path(out_dir).resolve() if out_dir is not None else (base / rec.out_dir).resolve()
+    out_path = resolve_output(rec, out_dir, src)
+    if out_path == in_path:
+        raise InputError(src, "output", "refusing to overwrite the input file")
+    asset = gltf_io.load(in_path)
+    source_asset = gltf_io.load(in_path)
+    ops = load_ops()
+    report: dict = {"recipe": src, "input_file": str(in_path), "output_file": str(out_path), "input": totals(asset)}
+    steps = []
+    log = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
+    log(_summary_line("input:", report["input"]))
+    staging = out_dir / ".staging"
+    ctx = OpContext(recipe_path=recipe_path.resolve(), out_dir=staging, seed=rec.seed, source=source_asset, recipe=rec)
+    from pipeline.progress import step_progress
+
+    for i, step in enumerate(rec.steps):
+        place = f"steps[{i}] ({step.op})"
+        targets = select(asset, step.select, step.exclude, allow_empty=step.allow_empty, source=src, place=f"{place}.select")
+        before = totals(asset)
+        t0 = time.perf_counter()
+        staging.mkdir(parents=True, exist_ok=True)
+        with step_progress(f"{i + 1}/{len(rec.steps)} {step.name or step.op}", enabled=progress and not quiet) as cb:
+            ctx.progress = cb
+            try:
+                metrics = ops[step.op].run(asset, targets, step, ctx) or {}
+            except OpError as e:
+                raise InputError(src, place, str(e)) from None
+        secs = time.perf_counter() - t0
+        after = totals(asset)
+        steps.append(
+            {
+                "op": step.op,
+                "name": step.name or step.op,
+                "matched": [sm.name for sm in targets],
+                "before": {"triangles": before["triangles"], "draw_calls": before["draw_calls"], "materials": before["materials"], "texture_bytes": before["texture_bytes"]},
+                "after": {"triangles": after["triangles"], "draw_calls": after["draw_calls"], "materials": after["materials"], "texture_bytes": after["texture_bytes"]},
+                "seconds": round(secs, 3),
+                "metrics": metrics,
+            }
+        )
+        log(f"  {step.name or step.op:<18} {before['triangles']:>8,} -> {after['triangles']:>8,} triangles  {before['draw_calls']:>3} -> {after['draw_calls']:>3} draw calls  {secs:6.2f}s")
+    report["steps"] = steps
+    report["output"] = totals(asset)
+    report["meshes"] = measure(asset)["meshes"]
+    budget_rows = []
+    if rec.budget is not None:
+        from pipeline.budget import check
+
+        budget_rows = check(asset, rec.budget, src)
+    report["budget"] = budget_rows
+    validation_rows: list = []
+    if rec.validation is not None and not isinstance(rec.validation, dict):
+        from pipeline.validation import run_validation
+
+        staging.mkdir(parents=True, exist_ok=True)
+        validation_rows = run_validation(source_asset, asset, rec.validation, staging)
+    report["validation"] = validation_rows
+    report["passed"] = all(r["ok"] for r in budget_rows) and all(r.get("passed", True) for r in validation_rows)
+    log(_summary_line("output:", report["output"]))
+
+    # ---- write everything (atomically), only now
+    out_dir.mkdir(parents=True, exist_ok=True)
+    gltf_io.save(asset, out_path, refuse=[in_path])
+    if staging.is_dir():
+        for f in sorted(staging.rglob("*")):
+            if f.is_file():
+                dest = out_dir / f.relative_to(staging)
+                gltf_io.atomic_write(dest, f.read_bytes())
+                f.unlink()
+        for d in sorted((p for p in staging.rglob("*") if p.is_dir()), reverse=True):
+            d.rmdir()
+        staging.rmdir()
+    gltf_io.atomic_write(out_dir / "report.json", (json.dumps(report, indent=2, default=_json_default) + "\n").encode())
+    try:
+        from pipeline.report_html import write_html
+    except ImportError:
+        write_html = None
+    if write_html is not None:
+        write_html(report, out_dir)
+    for r in budget_rows:
+        if not r["ok"]:
+            log(f"budget FAIL: {r['metric']}{' (' + r['part'] + ')' if r['part'] else ''}: {r['actual']} > {r['limit']}")
+    for r in validation_rows:
+        if not r.get("passed", True):
+            log(f"validation FAIL: view {r.get('view')} pose {r.get('pose')} region {r.get('region')}: flip_mean {r.get('flip_mean')}")
+    log(f"report: {out_dir / 'report.json'}")
+    return (0 if report["passed"] else 1), report, out_dir
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
