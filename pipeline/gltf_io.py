@@ -319,7 +319,7 @@ def _build(path: Path, doc: dict, bin_chunk: bytes | None) -> Asset:
     asset.scene = doc.get("scene", 0 if asset.scenes else None)
     asset.cameras = [dict(c) for c in doc.get("cameras", [])]
 
-    for i, s in enumerate(doc.get("samplers", [])):
+    for s in doc.get("samplers", []):
         asset.samplers.append(Sampler(s.get("magFilter"), s.get("minFilter"), s.get("wrapS", 10497), s.get("wrapT", 10497), s.get("name"), dict(s.get("extras", {}))))
     for i, im in enumerate(doc.get("images", [])):
         place = f"images[{i}]"

@@ -116,8 +116,10 @@ def parse_recipe(data: dict, source: str = "recipe") -> BaseModel:
             close = difflib.get_close_matches(str(loc[-1]), keys, n=1)
             msg = "unknown key" + (f" (did you mean {close[0]!r}?)" if close else f"; allowed: {', '.join(keys)}")
         elif err["type"] == "union_tag_invalid":
-            close = difflib.get_close_matches(str(err.get("input", "")), list(load_ops()), n=1)
-            msg = f"unknown op {err.get('input')!r}; known ops: {', '.join(load_ops())}" + (f" (did you mean {close[0]!r}?)" if close else "")
+            given = err.get("input")
+            given = given.get("op") if isinstance(given, dict) else given
+            close = difflib.get_close_matches(str(given), list(load_ops()), n=1)
+            msg = f"unknown op {given!r}; known ops: {', '.join(load_ops())}" + (f" (did you mean {close[0]!r}?)" if close else "")
             place = _place(loc[:2], data) if len(loc) >= 2 else place
         elif err["type"] == "union_tag_not_found":
             msg = "missing 'op' (the operation name)"
