@@ -177,7 +177,7 @@ def test_selector_matching_nothing(good_glb, tmp_path, capsys):
 
 def test_refuses_to_overwrite_input(good_glb, capsys):
     r = good_glb.parent / "r.toml"
-    r.write_text(f'input = "good.glb"\noutput = "good.glb"\nout_dir = "."\n')
+    r.write_text('input = "good.glb"\noutput = "good.glb"\nout_dir = "."\n')
     before = good_glb.read_bytes()
     assert main(["run", str(r), "--no-progress"]) == 2
     assert "overwrite" in capsys.readouterr().err
