@@ -1,0 +1,137 @@
+"""Offscreen OpenGL rendering: one cached pyrender renderer, patched shaders, supersampling.
+
+Why this module exists
+----------------------
+* Headless CI has no display: ``PYOPENGL_PLATFORM=egl`` (Mesa llvmpipe works without a
+  GPU) must be set *before* PyOpenGL is imported, so it is set here when unset and every
+  pyrender import in the package goes through :func:`pyrender_module`.
+* Creating an EGL context costs far more than a frame, so one ``OffscreenRenderer`` is
+  kept per process and resized on demand.
+* pyrender has no alpha test (``MASK`` renders like ``BLEND``), shades the back faces of
+  double-sided cards with the front normal, and allows only 4 lights of a kind.  We keep
+  pyrender but give *our* renderer instance a shader cache that serves a patched
+  ``mesh.frag`` (alpha test for ``MASK``, flipped normals on back faces) and a depth shader
+  that drops ``MASK``/``BLEND`` primitives from shadow maps, and we raise the light limit.
+  The patch is generated from the installed pyrender shader text, so it follows the
+  installed version; if the anchors are missing we fail with a clear message.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import shutil
+import tempfile
+import types
+from pathlib import Path
+
+import numpy as np
+
+MAX_LIGHTS_PER_KIND = 8
+"""Per-kind light limit we compile shaders for (pyrender's default is 4; six_point needs 6)."""
+
+_STATE: dict = {}
+
+
+def pyrender_module():
+    """Import pyrender with a headless GL platform chosen when the user chose none."""
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    if "infty" not in np.__dict__:  # pyrender 0.1.45 still uses the alias NumPy 2 removed
+        np.infty = np.inf
+    import pyrender
+    import pyrender.renderer as prr
+
+    prr.MAX_N_LIGHTS = max(prr.MAX_N_LIGHTS, MAX_LIGHTS_PER_KIND)
+    return pyrender
+
+
+_MASK_PATCH = """
+#ifdef ALPHA_MASK
+    if (frag_color.a < 0.5) discard;
+    frag_color.a = 1.0;
+#endif
+"""
+
+
+def _shader_dir() -> Path:
+    """Directory holding the patched shaders (written once per process)."""
+    if "shader_dir" in _STATE:
+        return _STATE["shader_dir"]
+    pyrender = pyrender_module()
+    src = Path(pyrender.__file__).parent / "shaders"
+    text = (src / "mesh.frag").read_text()
+    anchor_n = "vec3 n = normalize(get_normal());"
+    anchor_c = "frag_color = clamp("
+    if anchor_n not in text or anchor_c not in text:
+        raise RuntimeError(f"render: unsupported pyrender version: {src / 'mesh.frag'} lacks the expected shader lines")
+    text = text.replace(anchor_n, "vec3 n = normalize(gl_FrontFacing ? get_normal() : -get_normal());")
+    i = text.index(anchor_c)
+    j = text.index(";", i) + 1
+    text = text[:j] + _MASK_PATCH + text[j:]
+    d = Path(tempfile.mkdtemp(prefix="avatar-pipeline-shaders-"))
+    atexit.register(shutil.rmtree, d, True)
+    (d / "mesh.frag").write_text(text)
+    (d / "mesh_depth_noshadow.frag").write_text("#version 330 core\nout vec4 frag_color;\nvoid main()\n{\n    discard;\n}\n")
+    _STATE["shader_dir"] = d
+    return d
+
+
+def _install_shader_cache(renderer) -> None:
+    """Give one pyrender ``Renderer`` instance our shader cache (other instances untouched)."""
+    from pyrender.shader_program import ShaderProgramCache
+
+    d = _shader_dir()
+
+    class _Cache(ShaderProgramCache):
+        alpha_mode = "OPAQUE"
+
+        def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+            defines = dict(defines or {})
+            if fragment_shader == "mesh.frag":
+                fragment_shader = str(d / "mesh.frag")
+                if self.alpha_mode == "MASK":
+                    defines["ALPHA_MASK"] = 1
+            elif fragment_shader == "mesh_depth.frag" and self.alpha_mode in ("MASK", "BLEND"):
+                fragment_shader = str(d / "mesh_depth_noshadow.frag")
+            return super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
+
+    cache = _Cache()
+    renderer._program_cache = cache
+    original = renderer._get_primitive_program
+
+    def _get_primitive_program(self, primitive, flags, program_flags):
+        mat = getattr(primitive, "material", None)
+        cache.alpha_mode = getattr(mat, "alphaMode", "OPAQUE") or "OPAQUE"
+        return original(primitive, flags, program_flags)
+
+    renderer._get_primitive_program = types.MethodType(_get_primitive_program, renderer)
+
+
+def offscreen(width: int, height: int):
+    """The process-wide ``OffscreenRenderer``, resized to ``width`` x ``height``."""
+    pyrender = pyrender_module()
+    r = _STATE.get("renderer")
+    if r is None:
+        r = pyrender.OffscreenRenderer(width, height)
+        _install_shader_cache(r._renderer)
+        _STATE["renderer"] = r
+    elif (r.viewport_width, r.viewport_height) != (width, height):
+        r.viewport_width, r.viewport_height = width, height
+    return r
+
+
+def release() -> None:
+    """Free the GL context (tests and long-running hosts may call it; rendering recreates it)."""
+    r = _STATE.pop("renderer", None)
+    if r is not None:
+        r.delete()
+
+
+def downsample(img: np.ndarray, factor: int) -> np.ndarray:
+    """Box-filter an ``(H*f, W*f, C)`` uint8 image by ``factor`` (supersampling resolve)."""
+    if factor <= 1:
+        return img
+    h, w, c = img.shape
+    h2, w2 = h // factor, w // factor
+    a = img[: h2 * factor, : w2 * factor].astype(np.float32).reshape(h2, factor, w2, factor, c)
+    return np.clip(np.rint(a.mean(axis=(1, 3))), 0, 255).astype(np.uint8)

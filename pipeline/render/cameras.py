@@ -1,0 +1,218 @@
+"""Named validation views placed from the avatar itself.
+
+A sign-language avatar is judged on its face (eyes, brows, mouth: the non-manual
+signals), its signing space (head to waist, arms' reach) and its silhouette (hair
+profile), so the views are placed from landmarks rather than fixed coordinates, which
+makes the same recipe work on avatars of any size.  Landmarks come, in order of trust,
+from the eye and head joints (VRM ``leftEye``/``rightEye``/``head``, MakeHuman
+``eye.L``/``eye.R``/``head``), then from named sub-meshes (``eye``, ``teeth``,
+``tongue``), then from the bounding box.  glTF is y-up and an avatar faces +Z (the
+side its eyes are on is used, so a -Z avatar also works); its left is +X.
+
+Cameras are computed once from the *source* avatar and reused for the output, so that a
+before/after diff sees only what the recipe changed, never a re-framing.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.asset import Asset
+
+VIEWS = ("face", "upper_body", "profile_left", "profile_right", "back", "three_quarter", "full")
+
+_LEFT_EYE = re.compile(r"^(j_adj_l_faceeye|lefteye|left_eye|eye[._ -]?l|l[._ -]?eye|eyeleft|eye_left)$", re.I)
+_RIGHT_EYE = re.compile(r"^(j_adj_r_faceeye|righteye|right_eye|eye[._ -]?r|r[._ -]?eye|eyeright|eye_right)$", re.I)
+_HEAD = re.compile(r"^(j_bip_c_head|head)$", re.I)
+_EYE_MESH = re.compile(r"eye(?!brow|lash|lid|[ _.-]?shadow)", re.I)
+_MOUTH_MESH = re.compile(r"teeth|tooth|tongue|mouth|lips?\b", re.I)
+
+
+@dataclass
+class AvatarFrame:
+    """Landmarks of a posed avatar that views, lights and region masks are placed from."""
+
+    bounds_min: np.ndarray
+    bounds_max: np.ndarray
+    eye_l: np.ndarray
+    eye_r: np.ndarray
+    mouth: np.ndarray
+    forward: np.ndarray  # unit, horizontal: where the face points (+Z for glTF avatars)
+    up: np.ndarray
+    source: str  # "joints", "submeshes" or "bounds": how the eyes were found
+
+    @property
+    def height(self) -> float:
+        return float(self.bounds_max[1] - self.bounds_min[1])
+
+    @property
+    def left(self) -> np.ndarray:
+        """The avatar's own left (+X for a +Z-facing avatar)."""
+        v = np.cross(self.up, self.forward)
+        return v / np.linalg.norm(v)
+
+    @property
+    def eye_mid(self) -> np.ndarray:
+        return (self.eye_l + self.eye_r) / 2
+
+    @property
+    def ipd(self) -> float:
+        """Inter-pupillary distance, the face's natural unit (about 6 cm on an adult)."""
+        return float(max(np.linalg.norm(self.eye_l - self.eye_r), 0.02 * self.height, 1e-4))
+
+
+@dataclass
+class CameraSpec:
+    """A perspective camera: ``pose`` is camera-to-world (camera looks down its -Z)."""
+
+    name: str
+    pose: np.ndarray
+    yfov: float
+    znear: float
+    zfar: float
+    target: np.ndarray
+    distance: float
+
+    def project(self, points: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel ``(x, y)`` (origin top-left) and view depth of world points in a square image."""
+        view = np.linalg.inv(self.pose)
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3) @ view[:3, :3].T + view[:3, 3]
+        depth = -p[:, 2]
+        f = 1.0 / np.tan(self.yfov / 2)
+        d = np.where(np.abs(depth) > 1e-9, depth, 1e-9)
+        x = (p[:, 0] * f / d + 1) * 0.5 * size
+        y = (1 - p[:, 1] * f / d) * 0.5 * size
+        return np.stack([x, y], axis=1), depth
+
+    def pixels_per_metre(self, size: int, depth: float | None = None) -> float:
+        d = self.distance if depth is None else depth
+        return size / (2 * d * np.tan(self.yfov / 2))
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Camera-to-world matrix for a camera at ``eye`` looking at ``target``."""
+    z = eye - target
+    z = z / np.linalg.norm(z)
+    x = np.cross(up, z)
+    if np.linalg.norm(x) < 1e-9:  # looking straight up/down
+        x = np.cross(np.array([0.0, 0.0, 1.0]), z)
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, z, eye
+    return m
+
+
+def _named_nodes(asset: Asset, pattern: re.Pattern) -> list[int]:
+    return [i for i, n in enumerate(asset.nodes) if n.name and pattern.match(n.name)]
+
+
+def avatar_frame(asset: Asset, world: np.ndarray | None = None, morphs: dict[str, float] | None = None) -> AvatarFrame:
+    """Find the landmarks of ``asset`` posed by ``world`` (rest pose when ``None``)."""
+    from pipeline.render.scene import posed_vertices
+
+    if world is None:
+        world = asset.world_matrices()
+    up = np.array([0.0, 1.0, 0.0])
+    per_mesh: dict[str, np.ndarray] = {}
+    allpts = []
+    for sm in asset.submeshes():
+        if len(asset.primitive(sm).triangles()) == 0:
+            continue
+        p, _ = posed_vertices(asset, sm, world, morphs)
+        per_mesh[f"{sm.node_path}|{sm.name}"] = p
+        allpts.append(p)
+    if not allpts:
+        z = np.zeros(3)
+        return AvatarFrame(z - 0.5, z + 0.5, np.array([0.03, 0, 0.1]), np.array([-0.03, 0, 0.1]), np.array([0, -0.07, 0.1]), np.array([0.0, 0, 1]), up, "bounds")
+    pts = np.concatenate(allpts)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    h = float(hi[1] - lo[1]) or 1.0
+    centre = (lo + hi) / 2
+
+    el, er, src = None, None, "bounds"
+    li, ri = _named_nodes(asset, _LEFT_EYE), _named_nodes(asset, _RIGHT_EYE)
+    if li and ri:
+        el, er, src = world[li[0]][:3, 3].copy(), world[ri[0]][:3, 3].copy(), "joints"
+    else:
+        eye_pts = [p for k, p in per_mesh.items() if _EYE_MESH.search(k.split("|")[-1])]
+        if eye_pts:
+            ep = np.concatenate(eye_pts)
+            cx = float(np.median(ep[:, 0]))
+            lp, rp = ep[ep[:, 0] >= cx], ep[ep[:, 0] < cx]
+            if len(lp) and len(rp):
+                el, er, src = (lp.min(0) + lp.max(0)) / 2, (rp.min(0) + rp.max(0)) / 2, "submeshes"
+    heads = _named_nodes(asset, _HEAD)
+    head = world[heads[0]][:3, 3] if heads else None
+
+    if el is None:
+        # proportions of an adult figure: eyes ~ 1/16 of the height below the crown
+        y = hi[1] - h / 16 if head is None else max(head[1] + 0.02 * h, hi[1] - h / 10)
+        z = hi[2] - 0.04 * h
+        x = centre[0]
+        el, er = np.array([x + 0.018 * h, y, z]), np.array([x - 0.018 * h, y, z])
+
+    # facing: eyes in front of the head joint (or of the body's centre)
+    ref = head if head is not None else centre
+    dz = float((el[2] + er[2]) / 2 - ref[2])
+    forward = np.array([0.0, 0.0, 1.0 if dz >= 0 else -1.0])
+
+    ipd = max(float(np.linalg.norm(el - er)), 0.02 * h)
+    mouth = None
+    mouth_pts = [p for k, p in per_mesh.items() if _MOUTH_MESH.search(k.split("|")[-1])]
+    if mouth_pts:
+        mp = np.concatenate(mouth_pts)
+        m = (mp.min(0) + mp.max(0)) / 2
+        # front of the teeth/tongue: the lips sit there
+        m[2] = mp[:, 2].max() if forward[2] > 0 else mp[:, 2].min()
+        if abs(m[1] - (el[1] + er[1]) / 2) < 3 * ipd:
+            mouth = m
+    if mouth is None:
+        mouth = (el + er) / 2 - up * 1.15 * ipd + forward * 0.1 * ipd
+    return AvatarFrame(lo, hi, el, er, mouth, forward, up, src)
+
+
+_YFOV = np.deg2rad(25.0)
+
+
+def view_camera(frame: AvatarFrame, view: str) -> CameraSpec:
+    """The named camera for an avatar frame (square image; see :data:`VIEWS`)."""
+    f, left, up, h = frame.forward, frame.left, frame.up, frame.height
+    top = frame.bounds_max[1]
+    xc = float((frame.bounds_min[0] + frame.bounds_max[0]) / 2)
+    zc = float((frame.bounds_min[2] + frame.bounds_max[2]) / 2)
+    head_c = np.array([frame.eye_mid[0], frame.eye_mid[1], zc])
+    if view == "face":
+        target = (frame.eye_mid + frame.mouth) / 2
+        half, direction = 1.9 * frame.ipd, f
+    elif view in ("upper_body", "three_quarter"):
+        bottom = top - 0.56 * h
+        target = np.array([xc, (top + bottom) / 2, zc])
+        half = (top - bottom) / 2 * 1.02
+        direction = f if view == "upper_body" else (f + left) / np.linalg.norm(f + left)
+    elif view in ("profile_left", "profile_right", "back"):
+        bottom = top - 0.27 * h
+        target = np.array([head_c[0], (top + bottom) / 2, head_c[2]])
+        half = (top - bottom) / 2 * 1.05
+        direction = {"profile_left": left, "profile_right": -left, "back": -f}[view]
+    elif view == "full":
+        target = (frame.bounds_min + frame.bounds_max) / 2
+        half = 0.53 * h
+        direction = f
+    else:
+        raise KeyError(view)
+    dist = half / np.tan(_YFOV / 2)
+    depth_extent = float(np.linalg.norm(frame.bounds_max - frame.bounds_min))
+    eye = target + direction * dist
+    pose = look_at(eye, target, up)
+    znear = max(dist - depth_extent, dist * 0.02, 1e-3)
+    return CameraSpec(view, pose, float(_YFOV), float(znear), float(dist + depth_extent), np.asarray(target, float), float(dist))
+
+
+def region_visible(frame: AvatarFrame, cam: CameraSpec) -> bool:
+    """Whether the face (eyes, mouth) faces the camera at all (not from behind)."""
+    to_cam = cam.pose[:3, 3] - frame.eye_mid
+    return float(np.dot(to_cam / np.linalg.norm(to_cam), frame.forward)) > -0.05

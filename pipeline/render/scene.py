@@ -1,0 +1,214 @@
+"""Asset -> pyrender scene, posed on the CPU.
+
+pyrender does no skinning and no morphing, so every primitive is posed here (linear
+blend skinning of positions *and* normals, morph deltas of both) and uploaded in world
+space.  Materials are translated so that the picture matches glTF semantics as far as a
+forward renderer can:
+
+* ``OPAQUE``: texture and factor alpha are dropped, because pyrender would otherwise
+  sort an opaque mesh with a transparent texture into its blended pass.
+* ``MASK``: the alpha of factor x texture is thresholded at ``alphaCutoff`` into a 0/1
+  texture and the patched shader (:mod:`pipeline.render.backend`) discards below 0.5,
+  so cut-out cards render as an alpha test would, opaque where kept.  Without a texture
+  the whole primitive is kept or dropped by the factor (and vertex-colour) alpha.
+* ``BLEND``: passed to pyrender's blended pass; meshes are sorted back to front by their
+  centroid (each primitive is uploaded around its own centroid for that reason).
+* ``doubleSided``: culling off; the patched shader flips normals on back faces.
+* Vertex colours (``COLOR_0``) multiply the base colour, as glTF specifies.
+* UVs are flipped to OpenGL's convention (glTF's v=0 is the image's top row).
+* ``MASK`` and ``BLEND`` primitives cast no shadows (pyrender's depth pass cannot
+  alpha-test; a card's full quad shadow would be a worse lie than none).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.anim.skinning import apply_morphs, joint_matrices, morph_weights_by_name
+from pipeline.asset import Asset, Material, SubMesh
+from pipeline.images import decode_rgba
+from pipeline.render.backend import pyrender_module
+
+BACKGROUND = (0.32, 0.33, 0.35)
+"""Linear-ish mid grey: dark hair and light skin both stand out against it."""
+
+
+def posed_vertices(asset: Asset, sm: SubMesh, world: np.ndarray, morphs: dict[str, float] | None):
+    """World-space positions and unit normals (or ``None``) of a sub-mesh for a pose.
+
+    Same maths as :func:`pipeline.anim.skinning.posed_positions`, but the blended skin
+    matrices are applied to the normals too, which the renderer needs.
+    """
+    prim = asset.primitive(sm)
+    node = asset.nodes[sm.node]
+    w = morph_weights_by_name(asset, sm.mesh, morphs)
+    pts = apply_morphs(prim, w)
+    nrm = apply_morphs(prim, w, "NORMAL") if "NORMAL" in prim.attributes else None
+    if node.skin is not None and "JOINTS_0" in prim.attributes and "WEIGHTS_0" in prim.attributes:
+        mats = joint_matrices(asset, node.skin, world)
+        wt = prim.attributes["WEIGHTS_0"].astype(np.float64)
+        s = wt.sum(axis=1, keepdims=True)
+        wt = np.where(s > 0, wt / np.where(s > 0, s, 1), wt)
+        blended = np.einsum("nk,nkij->nij", wt, mats[prim.attributes["JOINTS_0"].astype(np.int64)])
+        # vertices with no weights fall back to the node transform (all-zero blend otherwise)
+        none = s[:, 0] <= 0
+        if none.any():
+            blended[none] = world[sm.node]
+        p = np.einsum("nij,nj->ni", blended[:, :3, :3], pts) + blended[:, :3, 3]
+        n = None if nrm is None else np.einsum("nij,nj->ni", blended[:, :3, :3], nrm)
+    else:
+        m = world[sm.node]
+        p = pts @ m[:3, :3].T + m[:3, 3]
+        n = None
+        if nrm is not None:
+            nm = np.linalg.inv(m[:3, :3]).T
+            n = nrm @ nm.T
+    if n is not None:
+        ln = np.linalg.norm(n, axis=1, keepdims=True)
+        n = n / np.where(ln > 1e-12, ln, 1.0)
+    return p, n
+
+
+def _smooth_normals(pos: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """Area-weighted vertex normals for primitives that ship none."""
+    v = pos[tris]
+    fn = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    n = np.zeros_like(pos)
+    for k in range(3):
+        np.add.at(n, tris[:, k], fn)
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return n / np.where(ln > 1e-12, ln, 1.0)
+
+
+class _MaterialCache:
+    """pyrender materials per glTF material index (textures decoded once per scene)."""
+
+    def __init__(self, asset: Asset):
+        self.asset = asset
+        self.cache: dict = {}
+        self.pyrender = pyrender_module()
+
+    def _texture(self, ref, channels: str, alpha_cutoff: float | None = None, alpha_scale: float = 1.0):
+        a = self.asset
+        if ref is None or ref.index >= len(a.textures):
+            return None
+        tex = a.textures[ref.index]
+        if tex.source is None or tex.source >= len(a.images):
+            return None
+        rgba = decode_rgba(a.images[tex.source].data)
+        px = np.clip(np.rint(rgba * 255.0), 0, 255).astype(np.uint8)
+        if alpha_cutoff is not None:
+            px[..., 3] = np.where(rgba[..., 3] * alpha_scale >= alpha_cutoff, 255, 0).astype(np.uint8)
+        px = np.ascontiguousarray(px[..., : len(channels)]) if channels in ("RGB", "RGBA") else px
+        kw = {}
+        if tex.sampler is not None and tex.sampler < len(a.samplers):
+            s = a.samplers[tex.sampler]
+            kw = {"wrapS": s.wrap_s, "wrapT": s.wrap_t}
+            if s.mag_filter is not None:
+                kw["magFilter"] = s.mag_filter
+            if s.min_filter is not None:
+                kw["minFilter"] = s.min_filter
+        sampler = self.pyrender.Sampler(**kw)
+        return self.pyrender.Texture(source=px, source_channels=channels, sampler=sampler)
+
+    def get(self, index: int | None):
+        """(pyrender material or None when the primitive is fully masked out, alpha mode)."""
+        if index in self.cache:
+            return self.cache[index]
+        m = self.asset.materials[index] if index is not None and index < len(self.asset.materials) else Material()
+        mode = (m.alpha_mode or "OPAQUE").upper()
+        factor = list(m.base_color_factor)
+        kw = {}
+        if mode == "MASK":
+            if m.base_color_texture is not None:
+                kw["baseColorTexture"] = self._texture(m.base_color_texture, "RGBA", m.alpha_cutoff, factor[3])
+                factor[3] = 1.0
+            else:
+                if factor[3] < m.alpha_cutoff:
+                    self.cache[index] = (None, mode)
+                    return self.cache[index]
+                factor[3] = 1.0
+        elif mode == "BLEND":
+            kw["baseColorTexture"] = self._texture(m.base_color_texture, "RGBA")
+        else:
+            kw["baseColorTexture"] = self._texture(m.base_color_texture, "RGB")
+            factor[3] = 1.0
+        kw["metallicRoughnessTexture"] = self._texture(m.metallic_roughness_texture, "RGB")
+        kw["normalTexture"] = self._texture(m.normal_texture, "RGB")
+        kw["occlusionTexture"] = self._texture(m.occlusion_texture, "RGB")
+        kw["emissiveTexture"] = self._texture(m.emissive_texture, "RGB")
+        kw = {k: v for k, v in kw.items() if v is not None}
+        mat = self.pyrender.MetallicRoughnessMaterial(
+            name=m.name,
+            baseColorFactor=factor,
+            metallicFactor=float(m.metallic_factor),
+            roughnessFactor=float(m.roughness_factor),
+            emissiveFactor=list(m.emissive_factor),
+            alphaMode=mode,
+            alphaCutoff=float(m.alpha_cutoff),
+            doubleSided=bool(m.double_sided),
+            **kw,
+        )
+        self.cache[index] = (mat, mode)
+        return self.cache[index]
+
+
+def build_scene(
+    asset: Asset,
+    world: np.ndarray | None = None,
+    morphs: dict[str, float] | None = None,
+    background=BACKGROUND,
+):
+    """A pyrender ``Scene`` of the asset posed by ``world`` (rest pose when ``None``).
+
+    Returns ``(scene, mesh_nodes)`` where ``mesh_nodes`` maps each drawn sub-mesh name to
+    its pyrender node; lights and the camera are added by the caller.
+    """
+    pyrender = pyrender_module()
+    if world is None:
+        world = asset.world_matrices()
+    scene = pyrender.Scene(bg_color=[*background, 1.0], ambient_light=[0.0, 0.0, 0.0])
+    mats = _MaterialCache(asset)
+    nodes = {}
+    for sm in asset.submeshes():
+        prim = asset.primitive(sm)
+        tris = prim.triangles()
+        if len(tris) == 0:
+            continue
+        mat, mode = mats.get(prim.material)
+        if mat is None:
+            continue
+        pos, nrm = posed_vertices(asset, sm, world, morphs)
+        if nrm is None:
+            nrm = _smooth_normals(pos, tris)
+        centre = pos.mean(axis=0)
+        kw = {}
+        for k_src, k_dst in (("TEXCOORD_0", "texcoord_0"), ("TEXCOORD_1", "texcoord_1")):
+            if k_src in prim.attributes:
+                uv = prim.attributes[k_src].astype(np.float32).copy()
+                uv[:, 1] = 1.0 - uv[:, 1]
+                kw[k_dst] = uv
+        gm = asset.material_of(prim)
+        if gm is not None and gm.base_color_texture is not None and gm.base_color_texture.tex_coord == 1 and "texcoord_1" in kw:
+            kw["texcoord_0"] = kw["texcoord_1"]  # pyrender samples every map with uv_0
+        if "COLOR_0" in prim.attributes:
+            col = prim.attributes["COLOR_0"].astype(np.float32).copy()
+            if col.shape[1] == 3:
+                col = np.concatenate([col, np.ones((len(col), 1), np.float32)], axis=1)
+            if mode == "OPAQUE":
+                col[:, 3] = 1.0
+            elif mode == "MASK":
+                col[:, 3] = 1.0  # the cut-out comes from the thresholded texture/factor
+            kw["color_0"] = col
+        p = pyrender.Primitive(
+            positions=(pos - centre).astype(np.float32),
+            normals=nrm.astype(np.float32),
+            indices=tris.astype(np.uint32),
+            material=mat,
+            mode=4,
+            **kw,
+        )
+        pose = np.eye(4)
+        pose[:3, 3] = centre
+        nodes[f"{sm.node_path}|{sm.name}"] = scene.add(pyrender.Mesh([p], name=sm.name), pose=pose)
+    return scene, nodes
