@@ -13,6 +13,9 @@ from types import ModuleType
 OP_MODULES = [
     "remove",
     "weld",
+    "merge",
+    "decimate",
+    "fit_budget",
 ]
 
 

@@ -1,0 +1,236 @@
+"""``fit_budget``: land the avatar on a triangle budget, spending triangles where they show.
+
+Existing tools take a ratio per mesh; artists think in budgets ("70k for VRChat PC").
+This op takes the budget for the *whole* avatar, subtracts what the unselected parts
+use, and allocates the rest over the selected parts:
+
+* each part's **salience** is ``importance * (visible_pixels / triangles) ** exponent``:
+  ``importance`` comes from the recipe (face, eyes and hands high; hidden parts low)
+  and the pixels from depth-tested coverage renders in the validation views
+  (:mod:`pipeline.render.coverage`).  A part drawn with many triangles per visible
+  pixel (lashes, teeth behind lips, a body under clothes) loses least by reduction;
+* the kept fraction of a part is ``clip(lambda * salience, min_ratio, 1)``, with
+  ``lambda`` found by bisection so the kept triangles sum to the budget;
+* each part is then decimated to its target with :func:`pipeline.decimation.decimate_primitive`
+  (or, for parts listed in ``guarded``, under the silhouette guard of ``guarded_decimate``,
+  which may keep more); what a guarded part keeps beyond its target is taken back from
+  the others in a second round, and a final round corrects simplifier overshoot.
+
+The report shows the allocation table: importance, coverage, salience, target and
+result per part.
+"""
+
+from __future__ import annotations
+
+from fnmatch import fnmatchcase
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from pipeline.asset import Asset, SubMesh
+from pipeline.ops.base import OpContext, OpError, StepOptions
+
+NAME = "fit_budget"
+
+
+class Options(StepOptions):
+    """Options of ``fit_budget``."""
+
+    op: Literal["fit_budget"] = Field(description="Decimate the selected parts so the whole avatar fits a triangle budget.")
+    triangles: int | None = Field(None, gt=0, description="Triangle budget for the whole avatar (all parts, selected or not).")
+    preset: str | None = Field(None, description="Take the budget from this preset's triangle limit (e.g. vrchat-pc-good).")
+    margin: float = Field(0.01, ge=0, lt=0.5, description="Aim this fraction under the budget, for simplifier overshoot. Default 0.01.")
+    importance: dict[str, float] = Field(
+        default_factory=dict,
+        description="Selector glob (mesh name or node path) -> importance weight; the first matching entry wins. Default 1 for unmatched parts.",
+    )
+    default_importance: float = Field(1.0, gt=0, description="Importance of parts no `importance` entry matches. Default 1.")
+    views: list[str] = Field(default_factory=lambda: ["face", "upper_body", "full"], description="Views whose visible pixels weight the allocation.")
+    coverage_size: int = Field(256, ge=32, le=2048, description="Resolution of the coverage renders in pixels. Default 256.")
+    exponent: float = Field(0.5, ge=0, le=2, description="Exponent on pixels-per-triangle in the salience. 0 ignores coverage. Default 0.5.")
+    min_ratio: float = Field(0.05, gt=0, le=1, description="No part is reduced below this fraction of its triangles. Default 0.05.")
+    guarded: list[str] = Field(default_factory=list, description="Selectors of parts reduced under the silhouette guard (e.g. hair).")
+    backend: Literal["fast", "meshlab"] = Field("fast", description="Decimation backend. Default fast.")
+    lock_borders: bool = Field(False, description="Keep open borders fixed while decimating. Default false.")
+    lock_seams: bool = Field(False, description="Keep UV-seam vertices fixed. Default false.")
+
+    @model_validator(mode="after")
+    def _one_budget(self):
+        if (self.triangles is None) == (self.preset is None):
+            raise ValueError("give exactly one of `triangles` or `preset`")
+        return self
+
+
+def budget_from(options: Options) -> int:
+    if options.triangles is not None:
+        return int(options.triangles)
+    from pipeline.budget import PRESETS
+
+    p = PRESETS.get(options.preset or "")
+    if p is None or "triangles" not in p:
+        raise OpError(f"fit_budget: preset {options.preset!r} has no triangle limit (known: {', '.join(k for k, v in PRESETS.items() if 'triangles' in v)})")
+    return int(p["triangles"])
+
+
+def allocate(n: np.ndarray, salience: np.ndarray, available: float, min_ratio: float) -> np.ndarray:
+    """Kept fraction per part: ``clip(lambda * salience, min_ratio, 1)`` summing to ``available``.
+
+    Monotone in ``lambda``, so bisection finds it; if even ``min_ratio`` everywhere is
+    over ``available`` the minimum is returned (the caller reports the overshoot).
+    """
+    n = np.asarray(n, dtype=np.float64)
+    s = np.maximum(np.asarray(salience, dtype=np.float64), 1e-12)
+    if n.sum() <= available:
+        return np.ones_like(n)
+    if (n * min_ratio).sum() >= available:
+        return np.full_like(n, min_ratio)
+    lo, hi = 0.0, 1.0 / s.min()
+    for _ in range(100):
+        lam = 0.5 * (lo + hi)
+        kept = (n * np.clip(lam * s, min_ratio, 1.0)).sum()
+        if kept > available:
+            hi = lam
+        else:
+            lo = lam
+    return np.clip(lo * s, min_ratio, 1.0)
+
+
+def _importance(sm: SubMesh, options: Options) -> float:
+    for pattern, w in options.importance.items():
+        if fnmatchcase(sm.name, pattern) or fnmatchcase(sm.node_path, pattern):
+            return float(w)
+    return options.default_importance
+
+
+def _is_guarded(sm: SubMesh, options: Options) -> bool:
+    return any(fnmatchcase(sm.name, p) or fnmatchcase(sm.node_path, p) for p in options.guarded)
+
+
+def _reduce_guarded(asset: Asset, sm: SubMesh, target: int, options: Options, ctx: OpContext) -> tuple[int, dict]:
+    """Reduce under the silhouette guard, never below ``target``; returns (triangles, metrics)."""
+    from pipeline.ops import guarded_decimate as gd
+
+    prim = asset.primitive(sm)
+    n = prim.triangle_count
+    opts = gd.Options(op="guarded_decimate", select=[sm.name], min_ratio=max(target / n, 1e-3), backend=options.backend)
+    metrics = gd.run(asset, [sm], opts, ctx)
+    return asset.primitive(sm).triangle_count, metrics
+
+
+def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
+    from pipeline.decimation import DecimationError, decimate_primitive
+    from pipeline.stats import totals
+
+    budget = budget_from(options)
+    goal = int(np.floor(budget * (1.0 - options.margin)))
+    # one entry per (mesh, primitive); instances multiply its cost
+    uniq: dict[tuple[int, int], SubMesh] = {}
+    instances: dict[tuple[int, int], int] = {}
+    for sm in targets:
+        key = (sm.mesh, sm.primitive)
+        uniq.setdefault(key, sm)
+    for sm in asset.submeshes():
+        key = (sm.mesh, sm.primitive)
+        if key in uniq:
+            instances[key] = instances.get(key, 0) + 1
+    parts = [sm for sm in uniq.values() if asset.primitive(sm).mode == 4 and asset.primitive(sm).triangle_count > 0]
+    whole = totals(asset)["triangles"]
+    selected = sum(asset.primitive(sm).triangle_count * instances[(sm.mesh, sm.primitive)] for sm in parts)
+    fixed = whole - selected
+    result = {"budget": budget, "goal": goal, "triangles_before": whole, "fixed_triangles": fixed, "allocation": []}
+    if whole <= goal:
+        result.update(triangles_after=whole, changed=False, note="already within budget")
+        return result
+    if fixed >= goal:
+        raise OpError(f"fit_budget: the parts outside the selection alone have {fixed:,} triangles, over the budget goal {goal:,}; select more parts")
+
+    ctx.report_progress(0.05, "coverage")
+    cov_px = {sm.name: 0 for sm in parts}
+    if options.exponent > 0 and options.views:
+        from pipeline.render.coverage import coverage
+
+        cov = coverage(asset, options.views, options.coverage_size, subs=parts)
+        for per_view in cov.values():
+            for name, px in per_view.items():
+                cov_px[name] += px
+    n = np.array([asset.primitive(sm).triangle_count * instances[(sm.mesh, sm.primitive)] for sm in parts], dtype=np.float64)
+    imp = np.array([_importance(sm, options) for sm in parts])
+    px = np.array([cov_px[sm.name] for sm in parts], dtype=np.float64)
+    density = (px + 1.0) / n
+    sal = imp * density ** options.exponent
+    sal = sal / sal.max()
+    guarded = np.array([_is_guarded(sm, options) for sm in parts])
+
+    ratios = allocate(n, sal, goal - fixed, options.min_ratio)
+    rows = []
+    current = n.copy()
+    done = np.zeros(len(parts), dtype=bool)
+    guard_metrics: dict[str, dict] = {}
+    # round 1: guarded parts first (they may keep more than asked), then re-plan the rest
+    for i in np.flatnonzero(guarded):
+        sm = parts[i]
+        if ratios[i] < 1.0:
+            got, gm = _reduce_guarded(asset, sm, int(ratios[i] * n[i] / instances[(sm.mesh, sm.primitive)]), options, ctx)
+            current[i] = got * instances[(sm.mesh, sm.primitive)]
+            guard_metrics[sm.name] = gm
+        done[i] = True
+    rest = ~done
+    if rest.any():
+        avail = goal - fixed - current[done].sum()
+        ratios[rest] = allocate(n[rest], sal[rest], avail, options.min_ratio)
+    errors: dict[str, dict] = {}
+    for rnd in range(3):
+        for k, i in enumerate(np.flatnonzero(rest)):
+            sm = parts[i]
+            inst = instances[(sm.mesh, sm.primitive)]
+            want = max(4, int(np.floor(ratios[i] * n[i] / inst)))
+            prim = asset.primitive(sm)
+            if want >= prim.triangle_count:
+                continue
+            ctx.report_progress(0.1 + 0.8 * (rnd * rest.sum() + k) / (3 * max(rest.sum(), 1)), sm.name)
+            try:
+                new, info = decimate_primitive(
+                    prim, target_triangles=want, backend=options.backend, lock_borders=options.lock_borders, lock_seams=options.lock_seams, seed=ctx.seed
+                )
+            except DecimationError as e:
+                raise OpError(f"fit_budget: {sm.name}: {e}") from None
+            asset.meshes[sm.mesh].primitives[sm.primitive] = new
+            current[i] = new.triangle_count * inst
+            prev = errors.get(sm.name)
+            errors[sm.name] = {
+                "hausdorff_mean_rel": info["hausdorff_mean_rel"] if prev is None else max(prev["hausdorff_mean_rel"], info["hausdorff_mean_rel"]),
+                "hausdorff_max_rel": info["hausdorff_max_rel"] if prev is None else max(prev["hausdorff_max_rel"], info["hausdorff_max_rel"]),
+            }
+        over = fixed + current.sum() - goal
+        if over <= 0:
+            break
+        # simplifier overshoot: take it back from the parts still above their floor
+        floor = n * options.min_ratio + 4
+        slack = np.where(rest & (current > floor), current - floor, 0.0)
+        if slack.sum() <= 0:
+            break
+        take = over * slack / slack.sum()
+        ratios = np.where(slack > 0, (current - take) / n, ratios)
+    for i, sm in enumerate(parts):
+        row = {
+            "name": sm.name,
+            "importance": float(imp[i]),
+            "coverage_px": int(px[i]),
+            "salience": round(float(sal[i]), 4),
+            "triangles_before": int(n[i]),
+            "target": int(round(ratios[i] * n[i])) if not guarded[i] else None,
+            "triangles_after": int(current[i]),
+            "ratio": round(float(current[i] / n[i]), 4),
+            "method": "guarded_decimate" if guarded[i] else ("decimate" if current[i] < n[i] else "kept"),
+        }
+        row.update(errors.get(sm.name, {}))
+        if sm.name in guard_metrics:
+            row["guard"] = guard_metrics[sm.name]
+        rows.append(row)
+    after = totals(asset)["triangles"]
+    result.update(triangles_after=after, changed=True, within_budget=bool(after <= budget), allocation=rows, coverage_views=list(options.views))
+    images = [img for gm in guard_metrics.values() for img in gm.get("images", [])]
+    if images:
+        result["images"] = images
+    return result

@@ -1,0 +1,70 @@
+"""Screen coverage: how many pixels each sub-mesh really shows in the named views.
+
+``fit_budget`` spends triangles where a viewer sees them.  Coverage is measured with
+depth renders: the whole avatar once per view, then each part alone; a pixel belongs
+to a part where its own depth equals the whole avatar's depth.  So a part hidden
+behind another (teeth behind lips, a body under a sweater) gets the few pixels it
+actually shows, not its projected area.  Depth is used rather than an ID-colour
+render because pyrender's shaders convert colours from sRGB, which breaks exact IDs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.asset import Asset, SubMesh
+from pipeline.render.backend import offscreen, pyrender_module
+from pipeline.render.cameras import avatar_frame, view_camera
+from pipeline.render.scene import posed_vertices
+
+
+def coverage(asset: Asset, views: list[str], size: int = 256, subs: list[SubMesh] | None = None) -> dict[str, dict[str, int]]:
+    """``{view: {sub-mesh name: visible pixels}}`` at ``size`` x ``size`` per view.
+
+    Cameras are placed from ``asset`` itself (see :mod:`pipeline.render.cameras`).
+    Alpha is ignored: a card counts as covering its whole quad, a fair upper bound for
+    what its triangles cost.
+    """
+    pyrender = pyrender_module()
+    subs = asset.submeshes() if subs is None else subs
+    world = asset.world_matrices()
+    frame = avatar_frame(asset, world)
+    scene = pyrender.Scene(bg_color=(0, 0, 0, 0))
+    meshes = []
+    mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=(1, 1, 1, 1), doubleSided=True)
+    for sm in subs:
+        tris = asset.primitive(sm).triangles()
+        if len(tris) == 0:
+            meshes.append(None)
+            continue
+        pos, _ = posed_vertices(asset, sm, world, None)
+        mesh = pyrender.Mesh([pyrender.Primitive(positions=pos.astype(np.float32), indices=tris.astype(np.uint32), material=mat)])
+        scene.add(mesh)
+        meshes.append(mesh)
+    out: dict[str, dict[str, int]] = {}
+    r = offscreen(size, size)
+    flags = pyrender.RenderFlags.DEPTH_ONLY | pyrender.RenderFlags.SKIP_CULL_FACES
+    for view in views:
+        cam = view_camera(frame, view)
+        node = scene.add(pyrender.PerspectiveCamera(yfov=cam.yfov, znear=cam.znear, zfar=cam.zfar, aspectRatio=1.0), pose=cam.pose)
+        for m in meshes:
+            if m is not None:
+                m.is_visible = True
+        full = r.render(scene, flags=flags)
+        counts = {}
+        for sm, m in zip(subs, meshes):
+            if m is None:
+                counts[sm.name] = 0
+                continue
+            for other in meshes:
+                if other is not None:
+                    other.is_visible = other is m
+            alone = r.render(scene, flags=flags)
+            hit = (alone > 0) & (full > 0) & (np.abs(alone - full) <= 1e-4 * np.maximum(full, 1e-6) + 1e-6)
+            counts[sm.name] = int(hit.sum())
+        out[view] = counts
+        scene.remove_node(node)
+    for m in meshes:
+        if m is not None:
+            m.is_visible = True
+    return out
