@@ -40,12 +40,26 @@ def _check(view_names, rig, size, supersample):
         raise ValueError(f"render: supersample {supersample} out of range 1..8")
 
 
+def shadow_box(frame: AvatarFrame, cam: CameraSpec) -> tuple[np.ndarray, float]:
+    """Centre and half-size of the key light's shadow volume for a view.
+
+    Fitted to the view and the avatar (never to the scene's bounds), so that removing
+    a part the view cannot see leaves every shadow texel where it was; tight enough that
+    a face close-up gets millimetre shadow texels, loose enough that hair above the
+    frame still shadows the forehead.
+    """
+    half = cam.distance * np.tan(cam.yfov / 2)
+    diag = float(np.linalg.norm(frame.bounds_max - frame.bounds_min))
+    return np.asarray(cam.target, float), float(min(diag, max(4.0 * half, 0.3 * frame.height)))
+
+
 class _Stage:
     """A posed scene plus camera/light nodes that views move around."""
 
-    def __init__(self, asset, world, morphs):
+    def __init__(self, asset, world, morphs, frame: AvatarFrame):
         from pipeline.render.scene import build_scene
 
+        self.frame = frame
         self.scene, self.mesh_nodes = build_scene(asset, world, morphs)
         self.cam_node = None
         self.light_nodes = []
@@ -62,6 +76,7 @@ class _Stage:
         camera = pyrender.PerspectiveCamera(yfov=cam.yfov, znear=cam.znear, zfar=cam.zfar, aspectRatio=1.0)
         self.cam_node = self.scene.add(camera, pose=cam.pose)
         self.light_nodes = [self.scene.add(light, pose=pose, name=spec.name) for spec, light, pose in make_lights(rig, cam)]
+        self.scene.avatar_shadow_box = shadow_box(self.frame, cam)
         return any(spec.shadows for spec in RIGS[rig])
 
     def draw(self, px: int, shadows: bool) -> np.ndarray:
@@ -96,7 +111,7 @@ def render_views(
     world = _pose(asset, world, local)
     if frame is None:
         frame = avatar_frame(asset, world, morphs)
-    stage = _Stage(asset, world, morphs)
+    stage = _Stage(asset, world, morphs, frame)
     out = {}
     for v in views:
         shadows = stage.set_view(view_camera(frame, v), rig, size)
@@ -147,7 +162,7 @@ def time_rig(asset, rig: str, view: str = "upper_body", size: int = 256, frames:
     _check([view], rig, size, 1)
     world = _pose(asset, world, None)
     frame = frame or avatar_frame(asset, world)
-    stage = _Stage(asset, world, None)
+    stage = _Stage(asset, world, None, frame)
     shadows = stage.set_view(view_camera(frame, view), rig, size)
     stage.draw(size, shadows)
     times = []

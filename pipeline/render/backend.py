@@ -106,6 +106,26 @@ def _install_shader_cache(renderer) -> None:
 
     renderer._get_primitive_program = types.MethodType(_get_primitive_program, renderer)
 
+    original_light_cam = renderer._get_light_cam_matrices
+
+    def _get_light_cam_matrices(self, scene, light_node, flags):
+        # pyrender fits shadow maps to the scene's bounds, so deleting the shoes would move
+        # every shadow texel on the face; we fit them to the view instead (set per view).
+        fixed = getattr(scene, "avatar_shadow_box", None)
+        if fixed is None:
+            return original_light_cam(scene, light_node, flags)
+        from pyrender import DirectionalLight
+
+        centre, s = fixed
+        light = light_node.light
+        pose = scene.get_pose(light_node).copy()
+        P = light._get_shadow_camera(s).get_projection_matrix()
+        if isinstance(light, DirectionalLight):
+            pose[:3, 3] = np.asarray(centre) + pose[:3, 2] * s
+        return np.linalg.inv(pose), P
+
+    renderer._get_light_cam_matrices = types.MethodType(_get_light_cam_matrices, renderer)
+
 
 def offscreen(width: int, height: int):
     """The process-wide ``OffscreenRenderer``, resized to ``width`` x ``height``."""
