@@ -127,3 +127,27 @@ def test_makehuman_roundtrip(makehuman_path, tmp_path):
         assert set(pa.attributes) == set(pb.attributes)
         np.testing.assert_array_equal(pa.attributes["JOINTS_0"], pb.attributes["JOINTS_0"])
         np.testing.assert_allclose(pa.attributes["WEIGHTS_0"], pb.attributes["WEIGHTS_0"], atol=1e-6)
+
+
+def test_external_image_uri_loaded_and_embedded_on_save(tmp_path):
+    from pipeline.asset import Image, Texture, TextureRef
+    from pipeline.images import decode_rgba, encode_png
+
+    a = skinned_strip()
+    png = encode_png(np.full((4, 8, 4), 0.5, np.float32))
+    a.images = [Image(png, "image/png", "tex")]
+    a.textures = [Texture(source=0)]
+    a.materials[0].base_color_texture = TextureRef(index=0)
+    doc, blob = gltf_io.to_document(a)
+    (tmp_path / "tex dir").mkdir()
+    (tmp_path / "tex dir" / "t.png").write_bytes(png)
+    doc["images"] = [{"uri": "tex%20dir/t.png", "name": "tex"}]
+    doc["buffers"] = [{"byteLength": len(blob), "uri": "b.bin"}]
+    (tmp_path / "b.bin").write_bytes(blob)
+    (tmp_path / "a.gltf").write_text(json.dumps(doc))
+    b = gltf_io.load(tmp_path / "a.gltf")
+    assert b.images[0].data == png and b.images[0].size() == (8, 4)
+    assert decode_rgba(b.images[0].data).shape == (4, 8, 4)
+    gltf_io.save(b, tmp_path / "out.glb")
+    c = gltf_io.load(tmp_path / "out.glb")
+    assert c.images[0].data == png and c.materials[0].base_color_texture.index == 0
