@@ -16,6 +16,7 @@ from pipeline.errors import InputError
 
 COMMAND_MODULES = [
     "pipeline.commands",
+    "pipeline.render.cli",
 ]
 
 

@@ -1,0 +1,245 @@
+"""The recipe's ``[validation]`` section: render input and output alike, diff, judge.
+
+Every optimisation must be proven in pictures: the source and the output are posed
+identically, rendered through the *same* cameras and lights (placed from the source
+avatar, so a removed part cannot re-frame the shot), and compared per view and per
+region (whole image, eyes, mouth) with idiff's fail/failpercent rule plus a cap on mean
+FLIP.  Thresholds are looked up most specific first: ``"face.eyes"``, ``"*.eyes"``,
+``"face"``, then the section's ``threshold``.
+
+Example::
+
+    [validation]
+    views = ["face", "upper_body", "profile_left"]
+    rig = "three_point_fill"
+    poses = ["rest", "blink_L=1,blink_R=1", "THINK@0.5"]
+    [validation.threshold]
+    fail = 0.016
+    failpercent = 1.0
+    flip_max = 0.05
+    [validation.thresholds."face.eyes"]
+    failpercent = 2.0
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from pipeline.asset import Asset
+from pipeline.errors import InputError
+from pipeline.render.cameras import VIEWS as _VIEWS
+
+REGIONS = ("image", "eyes", "mouth")
+
+
+class Threshold(BaseModel):
+    """Pass/fail limits for one comparison (idiff semantics plus mean FLIP)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    fail: float = Field(0.016, ge=0, le=1, description="Per-channel difference (0-1) above which a pixel fails, as idiff -fail. Default 0.016 (Blender's render tests).")
+    failpercent: float = Field(1.0, ge=0, le=100, description="Percent of the region's pixels allowed to fail, as idiff -failpercent. Default 1.")
+    hardfail: float | None = Field(None, ge=0, le=1, description="Fail if any pixel differs by more than this (0-1), as idiff -hardfail. Default off.")
+    flip_max: float | None = Field(0.05, ge=0, le=1, description="Fail if the region's mean FLIP error (0-1) exceeds this. Default 0.05; null turns it off.")
+
+
+class ThresholdOverride(BaseModel):
+    """Some of :class:`Threshold`'s fields for one view and/or region; unset fields inherit."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    fail: float | None = Field(None, ge=0, le=1, description="See threshold.fail.")
+    failpercent: float | None = Field(None, ge=0, le=100, description="See threshold.failpercent.")
+    hardfail: float | None = Field(None, ge=0, le=1, description="See threshold.hardfail.")
+    flip_max: float | None = Field(None, ge=0, le=1, description="See threshold.flip_max.")
+
+
+class ValidationOptions(BaseModel):
+    """Render validation of a recipe's output against its input."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    views: list[str] = Field(
+        default_factory=lambda: ["face", "upper_body", "profile_left", "three_quarter"],
+        description=f"Named views to render: {', '.join(_VIEWS)}. Default face, upper_body, profile_left, three_quarter.",
+    )
+    rig: Literal["three_point_fill", "six_point"] = Field("three_point_fill", description="Lighting rig (paper section 4.2). Default three_point_fill.")
+    size: int = Field(256, ge=32, le=4096, description="Image edge in pixels. Default 256.")
+    supersample: int = Field(2, ge=1, le=4, description="Render at size x N and box-filter down (anti-aliasing). Default 2.")
+    poses: list[str] = Field(
+        default_factory=lambda: ["rest"],
+        description="Poses: 'rest' (the bind pose), morph weights 'blink_L=1,blink_R=1', or named sign poses 'THINK@0.5'. Default ['rest'].",
+    )
+    regions: list[Literal["image", "eyes", "mouth"]] = Field(
+        default_factory=lambda: list(REGIONS),
+        description="Regions scored per view: the whole image and eye/mouth masks projected from the skeleton. Default all.",
+    )
+    threshold: Threshold = Field(default_factory=Threshold, description="Default limits for every view and region.")
+    thresholds: dict[str, ThresholdOverride] = Field(
+        default_factory=dict,
+        description="Overrides keyed 'view', 'view.region' or '*.region' (most specific wins), e.g. \"face.eyes\".",
+    )
+    time_rigs: bool = Field(True, description="Measure every rig's median ms per frame on the input (validation/rig_timings.json). Default true.")
+    timing_frames: int = Field(5, ge=1, le=100, description="Frames timed per rig. Default 5.")
+
+    @field_validator("views")
+    @classmethod
+    def _known_views(cls, v):
+        bad = [x for x in v if x not in _VIEWS]
+        if bad:
+            raise ValueError(f"unknown view {bad[0]!r}; known: {', '.join(_VIEWS)}")
+        if not v:
+            raise ValueError("at least one view is needed")
+        return v
+
+    @field_validator("thresholds")
+    @classmethod
+    def _known_keys(cls, v):
+        for key in v:
+            view, _, region = key.partition(".")
+            if view != "*" and view not in _VIEWS:
+                raise ValueError(f"threshold key {key!r}: unknown view {view!r}; known: *, {', '.join(_VIEWS)}")
+            if region and region not in REGIONS:
+                raise ValueError(f"threshold key {key!r}: unknown region {region!r}; known: {', '.join(REGIONS)}")
+        return v
+
+    def threshold_for(self, view: str, region: str) -> Threshold:
+        """Limits for one view and region: defaults, then 'view', '*.region', 'view.region'."""
+        merged = self.threshold.model_dump()
+        for key in (view, f"*.{region}", f"{view}.{region}"):
+            o = self.thresholds.get(key)
+            if o is not None:
+                merged.update(o.model_dump(exclude_unset=True))
+        return Threshold(**merged)
+
+
+# ----------------------------------------------------------------------------- poses
+def _morph_names(asset: Asset) -> set[str]:
+    return {n for m in asset.meshes for n in (m.target_names or [])}
+
+
+def resolve_pose_spec(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses", strict: bool = True):
+    """``(world matrices or None, morph weights or None)`` for a pose spec.
+
+    ``strict=False`` is used on the *output* of a recipe: a morph it lost is a fidelity
+    failure that the images will show, not bad input.
+    """
+    spec = spec.strip()
+    if spec in ("", "rest", "bind"):
+        return None, None
+    if "=" in spec:
+        morphs: dict[str, float] = {}
+        for part in spec.split(","):
+            name, eq, val = part.partition("=")
+            name = name.strip()
+            try:
+                w = float(val)
+            except ValueError:
+                raise InputError(source, place, f"pose {spec!r}: {part!r} is not name=weight") from None
+            if not eq or not name:
+                raise InputError(source, place, f"pose {spec!r}: {part!r} is not name=weight")
+            morphs[name] = w
+        known = _morph_names(asset)
+        missing = [n for n in morphs if n not in known]
+        if missing and strict:
+            hint = f"; available: {', '.join(sorted(known)[:20])}" if known else "; the avatar has no named morph targets"
+            raise InputError(source, place, f"pose {spec!r}: morph target {missing[0]!r} not found{hint}")
+        return None, morphs
+    try:
+        from pipeline.anim.poses import resolve_pose
+    except ImportError:
+        raise InputError(source, place, f"pose {spec!r}: named sign poses need pipeline.anim.poses, which this build lacks") from None
+    try:
+        local, morphs = resolve_pose(asset, spec)
+    except (KeyError, ValueError) as e:
+        raise InputError(source, place, f"pose {spec!r}: {e.args[0] if e.args else e}") from None
+    world = asset.world_matrices(local) if local else None
+    return world, (morphs or None)
+
+
+def _slug(s: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", s).strip("_") or "pose"
+
+
+# ------------------------------------------------------------------------------ run
+def run_validation(source: Asset, output: Asset, options: ValidationOptions, out_dir: Path) -> list[dict]:
+    """Render, diff and judge; write ``validation/*.png`` under ``out_dir``; return rows.
+
+    Each row is ``{"view", "pose", "region", "flip_mean", "psnr", "passed"}`` plus
+    ``rmse``, ``failed_pixel_pct``, ``max_error``, ``pixels``, ``rig``, the applied
+    ``threshold`` and ``images`` (``before``/``after``/``diff`` paths relative to
+    ``out_dir``).  Rows are in pose, view, region order.
+    """
+    from pipeline.images import write_rgba
+    from pipeline.render import render_views, time_rig
+    from pipeline.render.cameras import avatar_frame, view_camera
+    from pipeline.render.imgdiff import compare_images, diff_image, flip_map, region_masks
+    from pipeline.render.rigs import RIGS
+
+    out_dir = Path(out_dir)
+    vdir = out_dir / "validation"
+    vdir.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    for pi, pose in enumerate(options.poses):
+        place = f"validation.poses[{pi}]"
+        w_src, m_src = resolve_pose_spec(source, pose, place=place)
+        w_out, m_out = resolve_pose_spec(output, pose, place=place, strict=False)
+        frame = avatar_frame(source, w_src if w_src is not None else source.world_matrices(), m_src)
+        kw = {"rig": options.rig, "size": options.size, "supersample": options.supersample, "frame": frame}
+        before = render_views(source, options.views, world=w_src, morphs=m_src, **kw)
+        after = render_views(output, options.views, world=w_out, morphs=m_out, **kw)
+        lost = sorted(set(m_src or {}) - _morph_names(output))
+        for view in options.views:
+            cam = view_camera(frame, view)
+            masks = region_masks(frame, cam, options.size)
+            flip = flip_map(before[view], after[view])
+            stem = f"{view}_{_slug(pose)}"
+            images = {k: f"validation/{stem}_{k}.png" for k in ("before", "after", "diff")}
+            write_rgba(out_dir / images["before"], before[view])
+            write_rgba(out_dir / images["after"], after[view])
+            write_rgba(out_dir / images["diff"], diff_image(before[view], after[view], flip, {k: masks[k] for k in options.regions if k in masks}))
+            for region in options.regions:
+                if region != "image" and region not in masks:
+                    continue  # e.g. eyes from behind
+                thr = options.threshold_for(view, region)
+                r = compare_images(before[view], after[view], mask=None if region == "image" else masks[region], flip=flip, **thr.model_dump())
+                row = {
+                    "view": view,
+                    "pose": pose,
+                    "region": region,
+                    "flip_mean": round(r["flip_mean"], 6),
+                    "psnr": round(r["psnr"], 3),
+                    "passed": r["passed"],
+                    "rmse": round(r["rmse"], 6),
+                    "failed_pixel_pct": round(r["failed_pixel_pct"], 4),
+                    "max_error": round(r["max_error"], 6),
+                    "pixels": r["pixels"],
+                    "rig": options.rig,
+                    "threshold": thr.model_dump(),
+                    "images": images,
+                }
+                if lost:
+                    row["warning"] = f"output lacks morph targets {', '.join(lost)}"
+                rows.append(row)
+    if options.time_rigs:
+        w0 = resolve_pose_spec(source, options.poses[0], place="validation.poses[0]")[0] if options.poses else None
+        frame = avatar_frame(source, w0 if w0 is not None else source.world_matrices())
+        timings = [time_rig(source, rig, view="upper_body", size=options.size, frames=options.timing_frames, world=w0, frame=frame) for rig in RIGS]
+        (vdir / "rig_timings.json").write_text(json.dumps(timings, indent=2) + "\n")
+    return rows
+
+
+def rig_timings(out_dir: Path) -> list[dict]:
+    """The rig timings a validation run wrote (empty when it timed none)."""
+    p = Path(out_dir) / "validation" / "rig_timings.json"
+    if not p.is_file():
+        return []
+    return json.loads(p.read_text())
+
+
+__all__ = ["ValidationOptions", "Threshold", "ThresholdOverride", "run_validation", "resolve_pose_spec", "rig_timings", "REGIONS"]
