@@ -1,0 +1,730 @@
+"""Texture atlases for merging draw calls: layout, resampling, gutters, palette texels.
+
+Merging primitives with different materials into one draw call needs one material,
+so every source's textures are copied into shared atlas images and the sources'
+UVs are remapped into their rectangle of the atlas.  Three kinds of *charts*:
+
+``palette``
+    A factor-only material (no texture) becomes a uniform block of texels
+    (``palette_block`` wide, default 16) holding its factors; its UVs all point at
+    the block centre, so the colour is exact at every mip level the block survives
+    (16 texels: mip 4).
+``box``
+    The bounding box of a textured source's UVs is resampled into a rectangle, the
+    UVs are mapped by one affine map (translation + axis scale), so the shape of
+    every chart, the orientation of tangent frames and seams are kept exactly.  A
+    box may cross tile borders: the source is sampled with its own wrap mode
+    (REPEAT, MIRRORED_REPEAT, CLAMP), which *bakes out* repeating UVs instead of
+    clipping them.  Sources sharing a material share one box.
+``unwrap``
+    Where a box would hold many repeats of a tiled pattern (knit, fabric; UV area
+    above ``box_max_tiles`` tiles), the source mesh is unwrapped with xatlas and
+    the repeated texture is baked into its new charts by rasterising the charts in
+    the atlas: each atlas texel looks up its original (unwrapped, repeating) UV
+    through the triangle's barycentrics and samples the source with its sampler.
+
+Mips must not bleed between charts of different materials: rectangles are aligned
+to ``ALIGN`` (8) texels and padded by ``padding`` texels (default 16) of the chart's
+own content (the source continued past the box edge with its wrap mode, or the
+nearest chart texel for unwrapped charts: edge dilation).  Bilinear sampling at mip
+level 3 reads at most 12 level-0 texels away from a UV, so padding 16 keeps mip 3
+clean, which the tests check by downsampling atlases 8x.
+
+All slots (base colour, metallic-roughness, normal, occlusion, emissive) share
+one layout: a source lacking a slot gets that slot's neutral value (flat normal,
+white occlusion, its factors) in its rectangle.  Factors are multiplied into the
+texels (in linear space for the sRGB slots) so the merged material's factors are 1.
+
+Atlas size: the smallest power-of-two size up to ``max_size`` at which every chart
+keeps ``min_density`` of its source texel density; if none does, the largest size
+with the best uniform scale.  The report gives each source's texel density ratio
+(atlas texels per source texel, linear) so a technical artist sees what each lost.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pipeline.asset import Asset, Material, TextureRef
+
+SLOTS = ("baseColorTexture", "metallicRoughnessTexture", "normalTexture", "occlusionTexture", "emissiveTexture")
+SRGB_SLOTS = {"baseColorTexture", "emissiveTexture"}
+ALIGN = 8
+REPEAT, CLAMP, MIRROR = 10497, 33071, 33648
+
+
+@dataclass
+class AtlasOptions:
+    """Atlas settings; :mod:`pipeline.ops.merge` documents each for recipes."""
+
+    max_size: int = 2048
+    padding: int = 16
+    min_density: float = 1.0
+    square: bool = False
+    box_max_tiles: float = 4.0
+    palette_block: int = 16
+
+
+@dataclass
+class AtlasPart:
+    """One source primitive to place: its material and geometry.
+
+    ``uv`` holds the texture coordinates the material's textures read (``None`` when
+    it has none); ``positions`` are used only to unwrap wrapping sources.
+    """
+
+    name: str
+    material: Material
+    material_index: int | None
+    triangles: np.ndarray
+    positions: np.ndarray
+    uvs: dict[int, np.ndarray] = field(default_factory=dict)  # texCoord set -> (n, 2)
+
+
+@dataclass
+class PartLayout:
+    """Where a part went: new UVs (``vmap`` picks source vertices for each new vertex)."""
+
+    method: str
+    uv: np.ndarray
+    vmap: np.ndarray
+    triangles: np.ndarray
+    rect: tuple[int, int, int, int] = (0, 0, 0, 0)
+    density: float | None = None
+    source_size: tuple[int, int] | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Atlas:
+    """The built atlas: images per slot (float RGBA, encoded values in [0, 1])."""
+
+    width: int
+    height: int
+    images: dict[str, np.ndarray]
+    layouts: list[PartLayout]
+    factors: dict[str, object]
+    scale: float
+    report: list[dict]
+
+
+# ------------------------------------------------------------------ colour helpers
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+# --------------------------------------------------------------- texture transforms
+def texture_transform(ref: TextureRef | None) -> np.ndarray:
+    """3x3 matrix of a reference's KHR_texture_transform (identity without one)."""
+    m = np.eye(3)
+    if ref is None:
+        return m
+    t = ref.extensions.get("KHR_texture_transform")
+    if not t:
+        return m
+    ox, oy = t.get("offset", (0.0, 0.0))
+    r = float(t.get("rotation", 0.0))
+    sx, sy = t.get("scale", (1.0, 1.0))
+    c, s = math.cos(r), math.sin(r)
+    return np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]]) @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ np.diag([sx, sy, 1.0])
+
+
+def ref_tex_coord(ref: TextureRef) -> int:
+    t = ref.extensions.get("KHR_texture_transform") or {}
+    return int(t.get("texCoord", ref.tex_coord))
+
+
+def _apply(m: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    return uv @ m[:2, :2].T + m[:2, 2]
+
+
+# ------------------------------------------------------------------------ sampling
+def _wrap_index(i: np.ndarray, n: int, mode: int) -> np.ndarray:
+    if mode == CLAMP:
+        return np.clip(i, 0, n - 1)
+    if mode == MIRROR:
+        m = np.mod(i, 2 * n)
+        return np.where(m >= n, 2 * n - 1 - m, m)
+    return np.mod(i, n)
+
+
+def sample_bilinear(img: np.ndarray, uv: np.ndarray, wrap_s: int = REPEAT, wrap_t: int = REPEAT) -> np.ndarray:
+    """Bilinear samples of ``img`` (h, w, c) at glTF UVs (origin top-left), honouring wrap modes."""
+    h, w = img.shape[:2]
+    x = uv[:, 0] * w - 0.5
+    y = uv[:, 1] * h - 0.5
+    x0 = np.floor(x)
+    y0 = np.floor(y)
+    fx = (x - x0)[:, None]
+    fy = (y - y0)[:, None]
+    x0 = x0.astype(np.int64)
+    y0 = y0.astype(np.int64)
+    xa, xb = _wrap_index(x0, w, wrap_s), _wrap_index(x0 + 1, w, wrap_s)
+    ya, yb = _wrap_index(y0, h, wrap_t), _wrap_index(y0 + 1, h, wrap_t)
+    top = img[ya, xa] * (1 - fx) + img[ya, xb] * fx
+    bot = img[yb, xa] * (1 - fx) + img[yb, xb] * fx
+    return top * (1 - fy) + bot * fy
+
+
+class _ImageCache:
+    """Decoded source images, and box-prefiltered copies for heavy downscaling."""
+
+    def __init__(self, asset: Asset):
+        self.asset = asset
+        self._full: dict[int, np.ndarray] = {}
+        self._small: dict[tuple[int, int, int], np.ndarray] = {}
+
+    def full(self, tex_index: int) -> np.ndarray | None:
+        tex = self.asset.textures[tex_index]
+        if tex.source is None:
+            return None
+        if tex.source not in self._full:
+            from pipeline.images import decode_rgba
+
+            self._full[tex.source] = decode_rgba(self.asset.images[tex.source].data).astype(np.float32)
+        return self._full[tex.source]
+
+    def for_density(self, tex_index: int, density: float) -> np.ndarray | None:
+        """The image prefiltered so that bilinear sampling at ``density`` does not alias."""
+        img = self.full(tex_index)
+        if img is None or density >= 0.75:
+            return img
+        h, w = img.shape[:2]
+        nw, nh = max(1, round(w * density)), max(1, round(h * density))
+        key = (self.asset.textures[tex_index].source, nw, nh)
+        if key not in self._small:
+            from PIL import Image as _PIL
+
+            chans = [np.asarray(_PIL.fromarray(img[..., c]).resize((nw, nh), _PIL.BOX)) for c in range(img.shape[2])]
+            self._small[key] = np.stack(chans, axis=2).astype(np.float32)
+        return self._small[key]
+
+    def wrap(self, tex_index: int) -> tuple[int, int]:
+        s = self.asset.textures[tex_index].sampler
+        if s is None:
+            return REPEAT, REPEAT
+        smp = self.asset.samplers[s]
+        return int(smp.wrap_s), int(smp.wrap_t)
+
+
+# ------------------------------------------------------------------- slot planning
+def _mr_factors(m: Material) -> tuple[float, float]:
+    return float(m.metallic_factor), float(m.roughness_factor)
+
+
+def plan_slots(materials: list[Material]) -> tuple[set[str], dict[str, object]]:
+    """Which slots need atlas images, and the merged material's constant factors for the rest.
+
+    A slot is baked when any source has a texture in it, or (for metallic-roughness and
+    emissive) when sources' factors differ, since one material can hold only one factor.
+    """
+    baked = {"baseColorTexture"}
+    factors: dict[str, object] = {"base_color_factor": (1.0, 1.0, 1.0, 1.0)}
+    for slot in ("normalTexture", "occlusionTexture"):
+        if any(slot in m.texture_refs() for m in materials):
+            baked.add(slot)
+    if any("metallicRoughnessTexture" in m.texture_refs() for m in materials) or len({_mr_factors(m) for m in materials}) > 1:
+        baked.add("metallicRoughnessTexture")
+        factors["metallic_factor"], factors["roughness_factor"] = 1.0, 1.0
+    else:
+        factors["metallic_factor"], factors["roughness_factor"] = _mr_factors(materials[0]) if materials else (1.0, 1.0)
+    if any("emissiveTexture" in m.texture_refs() for m in materials) or len({tuple(m.emissive_factor) for m in materials}) > 1:
+        baked.add("emissiveTexture")
+        factors["emissive_factor"] = (1.0, 1.0, 1.0)
+    else:
+        factors["emissive_factor"] = tuple(materials[0].emissive_factor) if materials else (0.0, 0.0, 0.0)
+    return baked, factors
+
+
+def _neutral(slot: str, m: Material) -> np.ndarray:
+    """The constant texel a material contributes to a slot where it has no texture."""
+    if slot == "baseColorTexture":
+        f = np.asarray(m.base_color_factor, dtype=np.float64)
+        return np.concatenate([linear_to_srgb(f[:3]), f[3:4]])
+    if slot == "metallicRoughnessTexture":
+        return np.array([0.0, m.roughness_factor, m.metallic_factor, 1.0])
+    if slot == "normalTexture":
+        return np.array([0.5, 0.5, 1.0, 1.0])
+    if slot == "occlusionTexture":
+        return np.array([1.0, 1.0, 1.0, 1.0])
+    return np.concatenate([linear_to_srgb(np.asarray(m.emissive_factor, dtype=np.float64)), [1.0]])
+
+
+def _apply_factors(slot: str, m: Material, ref: TextureRef, texels: np.ndarray) -> np.ndarray:
+    """Fold the material's factors into sampled texels (sRGB slots multiply in linear)."""
+    t = texels.astype(np.float64)
+    if slot == "baseColorTexture":
+        f = np.asarray(m.base_color_factor, dtype=np.float64)
+        rgb = linear_to_srgb(srgb_to_linear(t[:, :3]) * f[:3])
+        return np.concatenate([rgb, t[:, 3:4] * f[3]], axis=1)
+    if slot == "emissiveTexture":
+        f = np.asarray(m.emissive_factor, dtype=np.float64)
+        return np.concatenate([linear_to_srgb(srgb_to_linear(t[:, :3]) * f), np.ones((len(t), 1))], axis=1)
+    if slot == "metallicRoughnessTexture":
+        out = t.copy()
+        out[:, 1] *= m.roughness_factor
+        out[:, 2] *= m.metallic_factor
+        return out
+    if slot == "normalTexture":
+        scale = 1.0 if ref.scale is None else float(ref.scale)
+        if scale == 1.0:
+            return t
+        n = t[:, :3] * 2 - 1
+        n[:, :2] *= scale
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        return np.concatenate([n * 0.5 + 0.5, t[:, 3:4]], axis=1)
+    if slot == "occlusionTexture":
+        strength = 1.0 if ref.scale is None else float(ref.scale)
+        out = t.copy()
+        out[:, 0] = 1.0 + strength * (t[:, 0] - 1.0)
+        return out
+    return t
+
+
+# ----------------------------------------------------------------------- packing
+def _shelf_pack(sizes: list[tuple[int, int]], width: int, height: int) -> list[tuple[int, int]] | None:
+    """Place (w, h) rectangles (block units) in shelves, tallest first; None if they do not fit."""
+    order = sorted(range(len(sizes)), key=lambda i: (-sizes[i][1], -sizes[i][0], i))
+    pos: list[tuple[int, int] | None] = [None] * len(sizes)
+    shelves: list[list[int]] = []  # [y, height, x_used]
+    y_next = 0
+    for i in order:
+        w, h = sizes[i]
+        if w > width or h > height:
+            return None
+        for sh in shelves:
+            if h <= sh[1] and sh[2] + w <= width:
+                pos[i] = (sh[2], sh[0])
+                sh[2] += w
+                break
+        else:
+            if y_next + h > height:
+                return None
+            shelves.append([y_next, h, w])
+            pos[i] = (0, y_next)
+            y_next += h
+    return pos  # type: ignore[return-value]
+
+
+@dataclass
+class _Chart:
+    """A rectangle to pack: content size at full density, and how it scales."""
+
+    kind: str  # palette | box | unwrap
+    parts: list[int]
+    content: tuple[float, float]  # texels at density 1 (palette: fixed)
+    scalable: bool
+    # box: layout-UV rectangle [u0, v0, u1, v1]; unwrap: xatlas result
+    uv_box: tuple[float, float, float, float] | None = None
+    unwrap: dict | None = None
+    constant: dict[str, np.ndarray] | None = None
+    source_size: tuple[int, int] | None = None
+
+
+def _rect_size(ch: _Chart, s: float, pad: int, palette_block: int) -> tuple[int, int]:
+    if ch.kind == "palette":
+        b = -(-palette_block // ALIGN)
+        return b, b
+    cw = max(1, math.ceil(ch.content[0] * s - 1e-6))
+    chh = max(1, math.ceil(ch.content[1] * s - 1e-6))
+    return -(-(cw + 2 * pad) // ALIGN), -(-(chh + 2 * pad) // ALIGN)
+
+
+def _best_scale(charts: list[_Chart], w: int, h: int, opt: AtlasOptions) -> tuple[float, list | None]:
+    """Largest uniform density scale (<= 1) at which the charts pack into w x h texels."""
+    wb, hb = w // ALIGN, h // ALIGN
+
+    def fits(s):
+        return _shelf_pack([_rect_size(c, s, opt.padding, opt.palette_block) for c in charts], wb, hb)
+
+    p = fits(1.0)
+    if p is not None:
+        return 1.0, p
+    lo, hi = 0.0, 1.0
+    best = None
+    if fits(1e-4) is None:
+        return 0.0, None
+    for _ in range(24):
+        mid = (lo + hi) / 2
+        p = fits(mid)
+        if p is not None:
+            lo, best = mid, p
+        else:
+            hi = mid
+    if best is None:
+        best = fits(1e-4)
+        lo = 1e-4
+    return lo, best
+
+
+def _choose_size(charts: list[_Chart], opt: AtlasOptions) -> tuple[int, int, float, list]:
+    sizes = []
+    p = 16
+    while p <= opt.max_size:
+        sizes.append(p)
+        p *= 2
+    if not sizes:
+        sizes = [opt.max_size]
+    cands = []
+    for wv in sizes:
+        for hv in sizes:
+            if opt.square and wv != hv:
+                continue
+            if not opt.square and (hv > wv or wv > 2 * hv):
+                continue
+            cands.append((wv * hv, wv - hv, wv, hv))
+    cands.sort()
+    tried = []
+    for _, _, wv, hv in cands:
+        s, pos = _best_scale(charts, wv, hv, opt)
+        if pos is None:
+            continue
+        if s >= opt.min_density - 1e-9 or not any(c.scalable for c in charts):
+            return wv, hv, s, pos
+        tried.append((s, wv * hv, wv, hv, pos))
+    if not tried:
+        raise ValueError(f"the palette and padding alone do not fit in a {opt.max_size}x{opt.max_size} atlas")
+    s, _, wv, hv, pos = max(tried, key=lambda t: (t[0], -t[1]))
+    return wv, hv, s, pos
+
+
+# --------------------------------------------------------------------- rasterising
+def rasterize_uv(tri_uv: np.ndarray, width: int, height: int, chunk: int = 4_000_000):
+    """Texels covered by triangles given in texel coordinates (conservatively, ~0.7 texel).
+
+    Returns ``(ix, iy, tri, bary, inside)`` for each covered texel centre, texels just
+    outside a triangle first (their barycentrics extrapolate the triangle's affine
+    map, so a chart's edge texels continue its content) and texels inside last, so
+    that writing them in order lets an interior texel win over a neighbour's margin.
+    """
+    a, b, c = tri_uv[:, 0], tri_uv[:, 1], tri_uv[:, 2]
+    lo = np.floor(np.minimum(np.minimum(a, b), c) - 1.0).astype(np.int64)
+    hi = np.ceil(np.maximum(np.maximum(a, b), c) + 1.0).astype(np.int64)
+    lo = np.maximum(lo, 0)
+    hi[:, 0] = np.minimum(hi[:, 0], width)
+    hi[:, 1] = np.minimum(hi[:, 1], height)
+    ext = np.maximum(hi - lo, 0)
+    counts = ext[:, 0] * ext[:, 1]
+    out_x, out_y, out_t, out_b, out_in = [], [], [], [], []
+    cum = np.concatenate([[0], np.cumsum(counts)])
+    start = 0
+    n = len(tri_uv)
+    while start < n:
+        end = int(np.searchsorted(cum, cum[start] + chunk, side="right"))
+        end = max(end - 1, start + 1)
+        end = min(end, n)
+        cnt = counts[start:end]
+        tid = np.repeat(np.arange(start, end), cnt)
+        if len(tid) == 0:
+            start = end
+            continue
+        offs = np.arange(len(tid)) - np.repeat(cum[start:end] - cum[start], cnt)
+        ew = ext[tid, 0]
+        px = lo[tid, 0] + offs % np.maximum(ew, 1)
+        py = lo[tid, 1] + offs // np.maximum(ew, 1)
+        p = np.stack([px + 0.5, py + 0.5], axis=1)
+        A, B, C = a[tid], b[tid], c[tid]
+        v0, v1, v2 = B - A, C - A, p - A
+        d00 = (v0 * v0).sum(1)
+        d01 = (v0 * v1).sum(1)
+        d11 = (v1 * v1).sum(1)
+        d20 = (v2 * v0).sum(1)
+        d21 = (v2 * v1).sum(1)
+        den = d00 * d11 - d01 * d01
+        ok = np.abs(den) > 1e-18
+        den = np.where(ok, den, 1.0)
+        bv = (d11 * d20 - d01 * d21) / den
+        bw = (d00 * d21 - d01 * d20) / den
+        bu = 1 - bv - bw
+        bary = np.stack([bu, bv, bw], axis=1)
+        # distance of the texel centre outside each edge, in texels
+        area2 = np.abs(v0[:, 0] * v1[:, 1] - v0[:, 1] * v1[:, 0])
+        edge_len = np.stack([np.linalg.norm(C - B, axis=1), np.linalg.norm(C - A, axis=1), np.linalg.norm(B - A, axis=1)], axis=1)
+        heights = area2[:, None] / np.maximum(edge_len, 1e-12)
+        dist_out = -bary * heights
+        far = dist_out.max(axis=1)
+        keep = ok & (far <= 0.71)
+        out_x.append(px[keep])
+        out_y.append(py[keep])
+        out_t.append(tid[keep])
+        out_b.append(bary[keep])
+        out_in.append(far[keep] <= 1e-9)
+        start = end
+    if not out_x:
+        e = np.zeros(0, np.int64)
+        return e, e, e, np.zeros((0, 3)), np.zeros(0, bool)
+    inside = np.concatenate(out_in)
+    # texels inside a triangle win over texels a neighbour reaches by its conservative margin
+    order = np.argsort(inside, kind="stable")
+    return tuple(np.concatenate(v)[order] for v in (out_x, out_y, out_t, out_b)) + (inside[order],)
+
+
+def _nearest_fill(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the nearest covered texel for every texel (edge dilation)."""
+    from scipy import ndimage
+
+    _, (iy, ix) = ndimage.distance_transform_edt(~mask, return_indices=True)
+    return iy, ix
+
+
+# ----------------------------------------------------------------------- building
+class AtlasError(ValueError):
+    """The atlas cannot be built with these options (message for the op to prefix)."""
+
+
+def _layout_ref(m: Material) -> TextureRef | None:
+    refs = m.texture_refs()
+    return refs.get("baseColorTexture") or next(iter(refs.values()), None)
+
+
+def _texels_per_uv(asset: Asset, cache: _ImageCache, m: Material, layout_ref: TextureRef) -> tuple[float, float, tuple[int, int]]:
+    """Texels per layout-UV unit along u and v: the densest slot decides the box size."""
+    inv = np.linalg.inv(texture_transform(layout_ref))
+    tu = tv = 1.0
+    biggest = (1, 1)
+    for ref in m.texture_refs().values():
+        if ref_tex_coord(ref) != ref_tex_coord(layout_ref):
+            continue
+        tex = asset.textures[ref.index]
+        if tex.source is None:
+            continue
+        w, h = asset.images[tex.source].size()
+        a = (texture_transform(ref) @ inv)[:2, :2]
+        tu = max(tu, math.hypot(w * a[0, 0], h * a[1, 0]))
+        tv = max(tv, math.hypot(w * a[0, 1], h * a[1, 1]))
+        if w * h > biggest[0] * biggest[1]:
+            biggest = (w, h)
+    return tu, tv, biggest
+
+
+def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None = None) -> Atlas:
+    """Lay out ``parts`` in one atlas and resample their textures into it.
+
+    Raises
+    ------
+    AtlasError
+        When even the palette blocks and padding do not fit in ``max_size``.
+    """
+    opt = opt or AtlasOptions()
+    cache = _ImageCache(asset)
+    baked, factors = plan_slots([p.material for p in parts])
+    charts: list[_Chart] = []
+    chart_of: list[int] = [-1] * len(parts)
+    layout_uv: list[np.ndarray | None] = [None] * len(parts)
+    palette_index: dict[tuple, int] = {}
+    box_index: dict[int, int] = {}
+    notes: list[list[str]] = [[] for _ in parts]
+
+    for pi, part in enumerate(parts):
+        m = part.material
+        lref = _layout_ref(m)
+        for slot, ref in m.texture_refs().items():
+            if lref is not None and ref_tex_coord(ref) != ref_tex_coord(lref):
+                notes[pi].append(f"{slot} reads TEXCOORD_{ref_tex_coord(ref)}, not the layout's TEXCOORD_{ref_tex_coord(lref)}: its texture was dropped")
+        raw = None if lref is None else part.uvs.get(ref_tex_coord(lref))
+        if lref is None or raw is None or len(part.triangles) == 0:
+            if lref is not None and raw is None:
+                notes[pi].append(f"textured material but no TEXCOORD_{ref_tex_coord(lref)}: merged as its factors")
+            const = {s: _neutral(s, m) for s in baked}
+            key = tuple(np.round(np.concatenate([const[s] for s in sorted(const)]), 5))
+            if key not in palette_index:
+                palette_index[key] = len(charts)
+                charts.append(_Chart("palette", [], (opt.palette_block, opt.palette_block), False, constant=const))
+            ci = palette_index[key]
+            charts[ci].parts.append(pi)
+            chart_of[pi] = ci
+            continue
+        luv = _apply(texture_transform(lref), raw.astype(np.float64))
+        layout_uv[pi] = luv
+        used = np.unique(part.triangles.reshape(-1))
+        umin, umax = luv[used].min(0), luv[used].max(0)
+        tu, tv, src_size = _texels_per_uv(asset, cache, m, lref)
+        span = np.maximum(umax - umin, 0)
+        tiles = float(max(span[0], 1e-9) * max(span[1], 1e-9))
+        if tiles > opt.box_max_tiles and len(part.positions):
+            un = _unwrap(part, luv, tu, tv, opt)
+            if un is not None:
+                charts.append(_Chart("unwrap", [pi], un["content"], True, unwrap=un, source_size=src_size))
+                chart_of[pi] = len(charts) - 1
+                continue
+            notes[pi].append("xatlas unwrap failed; baked as a box")
+        key = part.material_index if part.material_index is not None else -1 - pi
+        if key in box_index:
+            ch = charts[box_index[key]]
+            u0, v0, u1, v1 = ch.uv_box
+            u0, v0 = min(u0, umin[0]), min(v0, umin[1])
+            u1, v1 = max(u1, umax[0]), max(v1, umax[1])
+            ch.uv_box = (u0, v0, u1, v1)
+            ch.content = (max((u1 - u0) * tu, 1.0), max((v1 - v0) * tv, 1.0))
+            ch.parts.append(pi)
+            chart_of[pi] = box_index[key]
+            continue
+        box_index[key] = len(charts)
+        charts.append(
+            _Chart("box", [pi], (max(span[0] * tu, 1.0), max(span[1] * tv, 1.0)), True, uv_box=(umin[0], umin[1], umax[0], umax[1]), source_size=src_size)
+        )
+        chart_of[pi] = len(charts) - 1
+
+    try:
+        W, H, s, pos = _choose_size(charts, opt)
+    except ValueError as e:
+        raise AtlasError(str(e)) from None
+    images = {slot: np.zeros((H, W, 4), np.float32) for slot in baked}
+    for img in images.values():
+        img[..., 3] = 1.0
+    layouts: list[PartLayout | None] = [None] * len(parts)
+    pad = opt.padding
+    for ci, ch in enumerate(charts):
+        bx, by = pos[ci]
+        rw, rh = _rect_size(ch, s, pad, opt.palette_block)
+        rx, ry, rw, rh = bx * ALIGN, by * ALIGN, rw * ALIGN, rh * ALIGN
+        rect = (rx, ry, rw, rh)
+        if ch.kind == "palette":
+            for slot, val in ch.constant.items():
+                images[slot][ry : ry + rh, rx : rx + rw] = val
+            centre = np.array([(rx + rw / 2) / W, (ry + rh / 2) / H])
+            for pi in ch.parts:
+                n = len(parts[pi].positions)
+                layouts[pi] = PartLayout("palette", np.tile(centre, (n, 1)).astype(np.float32), np.arange(n), parts[pi].triangles, rect, None, None, notes[pi])
+            continue
+        if ch.kind == "box":
+            u0, v0, u1, v1 = ch.uv_box
+            cw = max(1, math.ceil(ch.content[0] * s - 1e-6))
+            chh = max(1, math.ceil(ch.content[1] * s - 1e-6))
+            su = (u1 - u0) / cw if u1 > u0 else 1.0 / max(ch.content[0], 1.0) / max(s, 1e-6)
+            sv = (v1 - v0) / chh if v1 > v0 else 1.0 / max(ch.content[1], 1.0) / max(s, 1e-6)
+            ox, oy = rx + pad, ry + pad  # atlas texel where u0, v0 lands
+            xs = np.arange(rx, rx + rw) + 0.5
+            ys = np.arange(ry, ry + rh) + 0.5
+            gx, gy = np.meshgrid(xs, ys)
+            texel_uv = np.stack([u0 + (gx.ravel() - ox) * su, v0 + (gy.ravel() - oy) * sv], axis=1)
+            _fill_rect(images, ch, parts, texel_uv, rect, asset, cache, s)
+            for pi in ch.parts:
+                luv = layout_uv[pi]
+                new = np.stack([(ox + (luv[:, 0] - u0) / su) / W, (oy + (luv[:, 1] - v0) / sv) / H], axis=1)
+                n = len(luv)
+                layouts[pi] = PartLayout("box", new.astype(np.float32), np.arange(n), parts[pi].triangles, rect, s, ch.source_size, notes[pi])
+            continue
+        # unwrap
+        un = ch.unwrap
+        pi = ch.parts[0]
+        cw = max(1, math.ceil(ch.content[0] * s - 1e-6))
+        chh = max(1, math.ceil(ch.content[1] * s - 1e-6))
+        ox, oy = rx + pad, ry + pad
+        # xatlas uvs (0..1 of its own atlas) -> texels in the rect
+        tex_xy = np.stack([ox + un["uv"][:, 0] * cw, oy + un["uv"][:, 1] * chh], axis=1)
+        tris = un["triangles"]
+        ix, iy, tid, bary, _ = rasterize_uv(tex_xy[tris] - np.array([rx, ry]), rw, rh)
+        src_uv = layout_uv[pi][un["vmap"]]
+        uvmap = np.zeros((rh, rw, 2))
+        mask = np.zeros((rh, rw), bool)
+        uvmap[iy, ix] = np.einsum("nk,nkc->nc", bary, src_uv[tris[tid]])
+        mask[iy, ix] = True
+        if mask.any():
+            ny, nx = _nearest_fill(mask)
+            uvmap = uvmap[ny, nx]
+        _fill_rect(images, ch, parts, uvmap.reshape(-1, 2), rect, asset, cache, s)
+        new = np.stack([tex_xy[:, 0] / W, tex_xy[:, 1] / H], axis=1)
+        layouts[pi] = PartLayout("unwrap", new.astype(np.float32), un["vmap"], tris, rect, s * un["base_density"], ch.source_size, notes[pi])
+
+    report = []
+    for pi, lay in enumerate(layouts):
+        report.append(
+            {
+                "part": parts[pi].name,
+                "method": lay.method,
+                "rect": list(lay.rect),
+                "source_size": list(lay.source_size) if lay.source_size else None,
+                "texel_density_ratio": None if lay.density is None else round(float(lay.density), 4),
+                "notes": lay.notes,
+            }
+        )
+    return Atlas(W, H, images, layouts, factors, s, report)
+
+
+def _fill_rect(images, ch: _Chart, parts, texel_uv: np.ndarray, rect, asset: Asset, cache: _ImageCache, s: float) -> None:
+    """Resample every baked slot of a chart's (first) material into its rectangle."""
+    rx, ry, rw, rh = rect
+    m = parts[ch.parts[0]].material
+    lref = _layout_ref(m)
+    inv = np.linalg.inv(texture_transform(lref))
+    refs = m.texture_refs()
+    for slot, img in images.items():
+        ref = refs.get(slot)
+        usable = ref is not None and ref_tex_coord(ref) == ref_tex_coord(lref) and asset.textures[ref.index].source is not None
+        if not usable:
+            img[ry : ry + rh, rx : rx + rw] = _neutral(slot, m)
+            continue
+        src = cache.for_density(ref.index, s)
+        ws, wt = cache.wrap(ref.index)
+        suv = _apply(texture_transform(ref) @ inv, texel_uv)
+        vals = _apply_factors(slot, m, ref, sample_bilinear(src, suv, ws, wt))
+        img[ry : ry + rh, rx : rx + rw] = vals.reshape(rh, rw, 4)
+
+
+def _unwrap(part: AtlasPart, luv: np.ndarray, tu: float, tv: float, opt: AtlasOptions) -> dict | None:
+    """New charts for a wrapping source (xatlas), sized to keep its texel density."""
+    import xatlas
+
+    tris = part.triangles.astype(np.int64)
+    p = part.positions.astype(np.float64)
+    e1 = p[tris[:, 1]] - p[tris[:, 0]]
+    e2 = p[tris[:, 2]] - p[tris[:, 0]]
+    cr = np.cross(e1, e2)
+    area = 0.5 * np.linalg.norm(cr, axis=1)
+    world_area = area.sum()
+    q = luv[tris] * np.array([tu, tv])
+    f1, f2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    if world_area <= 0 or not np.isfinite(q).all():
+        return None
+    # texel-space stretch of each triangle (singular values of world -> texel Jacobian):
+    # xatlas charts are nearly isotropic, so the largest stretch decides the density
+    # that keeps all of an anisotropic repeat's detail
+    ok = area > 1e-12 * max(world_area, 1e-30)
+    x_ax = e1[ok] / np.linalg.norm(e1[ok], axis=1, keepdims=True)
+    y_ax = np.cross(cr[ok] / np.linalg.norm(cr[ok], axis=1, keepdims=True), x_ax)
+    P = np.stack([np.stack([(e1[ok] * x_ax).sum(1), (e1[ok] * y_ax).sum(1)], 1), np.stack([(e2[ok] * x_ax).sum(1), (e2[ok] * y_ax).sum(1)], 1)], axis=2)
+    T = np.stack([f1[ok], f2[ok]], axis=2)
+    det = np.linalg.det(P)
+    good = np.abs(det) > 1e-30
+    J = T[good] @ np.linalg.inv(P[good])
+    sv = np.linalg.svd(J, compute_uv=False)
+    wa = area[ok][good]
+    if not len(wa) or wa.sum() <= 0:
+        return None
+    full = math.sqrt(float((wa * sv[:, 0] ** 2).sum() / wa.sum()))
+    if full <= 0:
+        return None
+    # cap the sub-atlas at about the atlas size: beyond that the global scale shrinks it anyway
+    tpu = min(full, math.sqrt(0.6 * opt.max_size**2 / world_area))
+    try:
+        atlas = xatlas.Atlas()
+        atlas.add_mesh(p.astype(np.float32), tris.astype(np.uint32))
+        po = xatlas.PackOptions()
+        po.padding = 2
+        po.bilinear = True
+        po.texels_per_unit = float(tpu)
+        po.resolution = 0
+        atlas.generate(pack_options=po)
+        vmap, idx, uv = atlas[0]
+        w, h = atlas.width, atlas.height
+    except Exception:  # noqa: BLE001 - xatlas errors are reported as a fallback note
+        return None
+    if w <= 0 or h <= 0:
+        return None
+    return {
+        "vmap": np.asarray(vmap, np.int64),
+        "triangles": np.asarray(idx, np.int64).reshape(-1, 3),
+        "uv": np.asarray(uv, np.float64),
+        "content": (float(w), float(h)),
+        "base_density": tpu / full,
+    }

@@ -1,0 +1,186 @@
+"""Atlas building: palette texels, boxes, baked-out repeats, size limits, mip bleeding."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline import atlas as atl
+from pipeline.asset import Asset, Image, Material, Sampler, Texture, TextureRef
+from pipeline.images import encode_png
+from tests.builders import grid
+
+
+def _add_texture(asset: Asset, rgba: np.ndarray, wrap=atl.REPEAT) -> int:
+    asset.images.append(Image(encode_png(rgba)))
+    asset.samplers.append(Sampler(wrap_s=wrap, wrap_t=wrap))
+    asset.textures.append(Texture(source=len(asset.images) - 1, sampler=len(asset.samplers) - 1))
+    return len(asset.textures) - 1
+
+
+def _pattern(w: int, h: int, seed: int) -> np.ndarray:
+    """A smooth (bilinear-friendly) colour pattern, distinct per seed."""
+    y, x = np.mgrid[0:h, 0:w] + 0.5
+    r = 0.5 + 0.4 * np.sin(2 * np.pi * x / w * 2 + seed)
+    g = 0.5 + 0.4 * np.cos(2 * np.pi * y / h * 3 + seed)
+    b = 0.5 + 0.4 * np.sin(2 * np.pi * (x / w + y / h) + 2 * seed)
+    return np.stack([r, g, b, np.ones_like(r)], axis=2).astype(np.float32)
+
+
+def _part(name, mat, mi, uv_scale=1.0, uv_offset=0.0, n=(4, 4)):
+    pos, uv, tris = grid(*n)
+    uv = uv.astype(np.float64) * np.asarray(uv_scale, dtype=np.float64) + uv_offset
+    return atl.AtlasPart(name, mat, mi, tris.astype(np.int64), pos, {0: uv})
+
+
+def _interior(part: atl.AtlasPart, lay: atl.PartLayout, rng, k: int = 400):
+    """Random points inside triangles: (old uv, new uv) pairs through barycentrics."""
+    t = rng.integers(0, len(lay.triangles), k)
+    b = rng.dirichlet([1, 1, 1], k)
+    old = part.uvs[0][lay.vmap][lay.triangles[t]]
+    new = lay.uv[lay.triangles[t]].astype(np.float64)
+    return np.einsum("nk,nkc->nc", b, old), np.einsum("nk,nkc->nc", b, new)
+
+
+def _src_colour(tex_rgba, uv, factor=(1, 1, 1, 1), wrap=atl.REPEAT):
+    s = atl.sample_bilinear(tex_rgba, uv, wrap, wrap).astype(np.float64)
+    f = np.asarray(factor, dtype=np.float64)
+    return np.concatenate([atl.linear_to_srgb(atl.srgb_to_linear(s[:, :3]) * f[:3]), s[:, 3:] * f[3]], axis=1)
+
+
+def _quantised(rgba):
+    return np.round(rgba * 255) / 255
+
+
+def test_textures_of_different_sizes_and_factor_only(rng):
+    a = Asset()
+    t64 = _quantised(_pattern(64, 64, 1))
+    t128 = _quantised(_pattern(128, 32, 2))
+    i64, i128 = _add_texture(a, t64), _add_texture(a, t128)
+    a.materials = [
+        Material("a", base_color_texture=TextureRef(i64), base_color_factor=(1.0, 0.5, 0.5, 1.0)),
+        Material("b", base_color_texture=TextureRef(i128)),
+        Material("flat", base_color_factor=(0.2, 0.6, 0.1, 1.0)),
+    ]
+    parts = [_part("a", a.materials[0], 0), _part("b", a.materials[1], 1), _part("flat", a.materials[2], 2)]
+    at = atl.build_atlas(a, parts)
+    assert at.width <= 512 and at.height <= 512
+    assert [r["method"] for r in at.report] == ["box", "box", "palette"]
+    assert at.report[0]["source_size"] == [64, 64] and at.report[1]["source_size"] == [128, 32]
+    assert at.report[0]["texel_density_ratio"] == pytest.approx(1.0)
+    img = at.images["baseColorTexture"]
+    for part, lay, tex, fac in ((parts[0], at.layouts[0], t64, (1.0, 0.5, 0.5, 1.0)), (parts[1], at.layouts[1], t128, (1, 1, 1, 1))):
+        old, new = _interior(part, lay, rng)
+        want = _src_colour(tex, old, fac)
+        got = atl.sample_bilinear(img, new, atl.CLAMP, atl.CLAMP)
+        assert np.abs(got - want).max() < 0.02
+        assert new.min() >= 0 and new.max() <= 1
+    flat = atl.sample_bilinear(img, at.layouts[2].uv.astype(np.float64), atl.CLAMP, atl.CLAMP)
+    assert np.allclose(flat[:, :3], atl.linear_to_srgb(np.array([0.2, 0.6, 0.1])), atol=1e-6)
+
+
+def test_repeating_uvs_are_baked_not_clipped(rng):
+    """UVs over 0..2 with REPEAT (and MIRRORED_REPEAT) sample the repeated texture in the atlas."""
+    for wrap in (atl.REPEAT, atl.MIRROR):
+        a = Asset()
+        tex = _quantised(_pattern(32, 32, 3))
+        a.materials = [Material("knit", base_color_texture=TextureRef(_add_texture(a, tex, wrap)))]
+        part = _part("knit", a.materials[0], 0, uv_scale=2.0, uv_offset=-0.5)
+        at = atl.build_atlas(a, [part])
+        assert at.report[0]["method"] == "box"
+        old, new = _interior(part, at.layouts[0], rng)
+        got = atl.sample_bilinear(at.images["baseColorTexture"], new, atl.CLAMP, atl.CLAMP)
+        want = _src_colour(tex, old, wrap=wrap)
+        assert np.abs(got - want).max() < 0.03
+        # a clipped bake would hold the clamped border here instead
+        clipped = _src_colour(tex, np.clip(old, 0, 1), wrap=atl.CLAMP)
+        assert np.abs(got - clipped).max() > 0.1
+
+
+def test_many_repeats_are_unwrapped_and_baked(rng):
+    a = Asset()
+    tex = _quantised(_pattern(16, 16, 4))
+    a.materials = [Material("knit", base_color_texture=TextureRef(_add_texture(a, tex)))]
+    part = _part("knit", a.materials[0], 0, uv_scale=(1.2, 6.0), n=(6, 6))
+    at = atl.build_atlas(a, [part], atl.AtlasOptions(box_max_tiles=4.0))
+    lay = at.layouts[0]
+    assert lay.method == "unwrap"
+    assert len(lay.vmap) >= len(part.positions)
+    old, new = _interior(part, lay, rng, 600)
+    got = atl.sample_bilinear(at.images["baseColorTexture"], new, atl.CLAMP, atl.CLAMP)
+    want = _src_colour(tex, old)
+    err = np.abs(got - want)[:, :3].max(axis=1)
+    assert np.median(err) < 0.03 and np.mean(err < 0.1) > 0.97
+
+
+def test_mip_level_3_does_not_bleed_between_charts():
+    """Downsample the atlas 8x (mip 3) and sample each chart at its UVs: its own colour only."""
+    a = Asset()
+    colours = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 1, 0), (0, 1, 1), (1, 0, 1)]
+    mats, parts = [], []
+    sizes = [(40, 40), (64, 16), (24, 72), (8, 8)]
+    for k, (w, h) in enumerate(sizes):
+        tex = np.ones((h, w, 4), np.float32)
+        tex[..., :3] = colours[k]
+        mats.append(Material(f"t{k}", base_color_texture=TextureRef(_add_texture(a, tex))))
+    mats += [Material("p0", base_color_factor=(1, 0, 1, 1)), Material("p1", base_color_factor=(0, 0, 0, 1))]
+    want = [c for c in colours[:4]] + [(1, 0, 1), (0, 0, 0)]
+    a.materials = mats
+    for k, m in enumerate(mats):
+        parts.append(_part(m.name, m, k, uv_scale=0.999, uv_offset=0.0005))
+    at = atl.build_atlas(a, parts)
+    img = at.images["baseColorTexture"]
+    h, w = img.shape[:2]
+    mip3 = img.reshape(h // 8, 8, w // 8, 8, 4).mean(axis=(1, 3))
+    for k, lay in enumerate(at.layouts):
+        got = atl.sample_bilinear(mip3, lay.uv.astype(np.float64), atl.CLAMP, atl.CLAMP)[:, :3]
+        assert np.abs(got - np.asarray(want[k], dtype=np.float64)).max() < 1e-3, (mats[k].name, got.min(0), got.max(0))
+    # and the layout really is tight: charts are neighbours, not far apart
+    assert w * h <= 256 * 256
+
+
+def test_atlas_size_limit_and_texel_density_report():
+    a = Asset()
+    big = _quantised(_pattern(1024, 1024, 5))
+    small = _quantised(_pattern(64, 64, 6))
+    a.materials = [Material("big", base_color_texture=TextureRef(_add_texture(a, big))), Material("small", base_color_texture=TextureRef(_add_texture(a, small)))]
+    parts = [_part("big", a.materials[0], 0), _part("small", a.materials[1], 1)]
+    at = atl.build_atlas(a, parts, atl.AtlasOptions(max_size=512))
+    assert max(at.width, at.height) <= 512
+    d = at.report[0]["texel_density_ratio"]
+    assert 0.3 < d < 0.5  # 1024 texels squeezed into less than 512
+    assert at.report[1]["texel_density_ratio"] == d  # one uniform scale
+
+
+def test_slots_share_one_layout_and_factors_fold_in():
+    a = Asset()
+    base = _quantised(_pattern(32, 32, 7))
+    nrm = np.zeros((32, 32, 4), np.float32)
+    nrm[..., :] = (0.7, 0.4, 0.9, 1.0)
+    ib, inn = _add_texture(a, base), _add_texture(a, nrm)
+    a.materials = [
+        Material("skin", base_color_texture=TextureRef(ib), normal_texture=TextureRef(inn), roughness_factor=0.6, metallic_factor=0.0),
+        Material("cloth", base_color_factor=(0.3, 0.3, 0.8, 1.0), roughness_factor=0.9, metallic_factor=0.0),
+    ]
+    parts = [_part("skin", a.materials[0], 0), _part("cloth", a.materials[1], 1)]
+    at = atl.build_atlas(a, parts)
+    assert set(at.images) == {"baseColorTexture", "normalTexture", "metallicRoughnessTexture"}
+    assert at.factors["roughness_factor"] == 1.0
+    mr = at.images["metallicRoughnessTexture"]
+    n = at.images["normalTexture"]
+    uv_cloth = at.layouts[1].uv.astype(np.float64)
+    uv_skin = at.layouts[0].uv.astype(np.float64)
+    assert np.allclose(atl.sample_bilinear(mr, uv_cloth, atl.CLAMP, atl.CLAMP)[:, 1:3], [0.9, 0.0], atol=1e-6)
+    assert np.allclose(atl.sample_bilinear(mr, uv_skin, atl.CLAMP, atl.CLAMP)[:, 1:3], [0.6, 0.0], atol=1e-6)
+    assert np.allclose(atl.sample_bilinear(n, uv_cloth, atl.CLAMP, atl.CLAMP)[:, :3], [0.5, 0.5, 1.0], atol=1e-6)
+    assert np.allclose(atl.sample_bilinear(n, uv_skin, atl.CLAMP, atl.CLAMP)[:, :3], [0.7, 0.4, 0.9], atol=0.01)
+
+
+def test_rasterize_covers_triangle_interior():
+    tri = np.array([[[1.0, 1.0], [9.0, 1.0], [1.0, 9.0]]])
+    ix, iy, t, b, inside = atl.rasterize_uv(tri, 12, 12)
+    truth = (ix + 0.5 >= 1) & (iy + 0.5 >= 1) & (ix + iy + 1 <= 10)
+    assert (inside == truth).all() and inside.sum() >= 32  # the 8x8/2 interior texels
+    assert np.allclose(b.sum(1), 1) and (b[inside] >= 0).all() and (b.min(1) > -0.2).all()
+    assert not inside[: (~inside).sum()].any()  # outside texels come first
+    assert ((ix + 0.5 - 1) + (iy + 0.5 - 1) <= 8 + 1.1).all()  # never far outside the hypotenuse

@@ -1,0 +1,297 @@
+"""The ``merge`` op: render states, skinning, rigid parts, morphs, scene, save/load."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline import gltf_io
+from pipeline.anim.skinning import posed_positions
+from pipeline.asset import Animation, AnimationChannel, AnimationSampler, Material, Mesh, Node, Primitive, Skin, TextureRef, trs_matrix
+from pipeline.ops import load_ops, merge
+from pipeline.ops.base import OpContext
+from tests.builders import grid, skinned_strip
+
+
+def _run(asset, **kw):
+    return merge.run(asset, asset.submeshes(), merge.Options(op="merge", **kw), OpContext())
+
+
+def _box_prim(material: int, size=0.1):
+    import trimesh
+
+    m = trimesh.creation.box(extents=(size, size, size))
+    uv = (m.vertices[:, :2] / size + 0.5).astype(np.float32)
+    return Primitive(
+        attributes={"POSITION": m.vertices.astype(np.float32), "NORMAL": m.vertex_normals.astype(np.float32), "TEXCOORD_0": uv},
+        indices=m.faces.astype(np.uint32).reshape(-1),
+        material=material,
+    )
+
+
+def _rot(axis, deg):
+    a = np.radians(deg) / 2
+    q = np.zeros(4)
+    q[:3] = np.asarray(axis, float) * np.sin(a)
+    q[3] = np.cos(a)
+    return tuple(q)
+
+
+def _rig():
+    """Skinned strip + glasses under the child joint + a static prop with a mirroring scale."""
+    a = skinned_strip()
+    a.materials.append(Material("glass", base_color_factor=(0.1, 0.1, 0.1, 1.0)))
+    a.materials.append(Material("prop", base_color_factor=(0.1, 0.7, 0.1, 1.0)))
+    a.meshes.append(Mesh("Glasses", [_box_prim(1)]))
+    a.meshes.append(Mesh("Prop", [_box_prim(2)]))
+    a.nodes.append(Node(name="Glasses", mesh=1, translation=(0.0, 0.2, 0.1), rotation=_rot((0, 1, 0), 30)))
+    a.nodes[2].children.append(4)  # under the "child" joint
+    a.nodes.append(Node(name="PropParent", children=[6], translation=(1.0, 0.0, 0.0), rotation=_rot((1, 0, 0), 45)))
+    a.nodes.append(Node(name="Prop", mesh=2, scale=(-1.0, 2.0, 1.0)))
+    a.scenes[0]["nodes"].append(5)
+    return a
+
+
+def _pose(asset, joint_name="child", deg=40.0):
+    j = asset.node_index(joint_name)
+    local = {j: asset.nodes[j].local_matrix() @ trs_matrix(r=_rot((0, 0, 1), deg))}
+    return asset.world_matrices(local)
+
+
+def _posed_by_name(asset, world, morphs=None):
+    return {sm.name: posed_positions(asset, sm, world, morphs) for sm in asset.submeshes()}
+
+
+def test_registered_and_options_documented():
+    ops = load_ops()
+    assert ops["merge"] is merge
+    for name, f in merge.Options.model_fields.items():
+        if name not in ("op", "select", "exclude", "allow_empty", "name"):
+            assert f.description and "Default" in f.description, name
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError):
+        merge.Options(op="merge", atlas_size=1024)
+
+
+def test_mixed_skinned_rigid_and_static_parts_keep_their_motion():
+    src = _rig()
+    out = _rig()
+    m = _run(out)
+    subs = out.submeshes()
+    assert m["draw_calls_before"] == 3 and m["draw_calls_after"] == 2 == len(subs)
+    skinned = [s for s in subs if out.nodes[s.node].skin is not None]
+    static = [s for s in subs if out.nodes[s.node].skin is None]
+    assert len(skinned) == 1 and len(static) == 1
+    # old mesh nodes are gone, joints are kept
+    names = {n.name for n in out.nodes}
+    assert {"root", "child", "Armature"} <= names and not names & {"Strip", "Glasses", "Prop"}
+    # the merged skinned draw moves like strip + glasses did, at rest and posed
+    for world_src, world_out in ((src.world_matrices(), out.world_matrices()), (_pose(src), _pose(out))):
+        before = _posed_by_name(src, world_src)
+        after = {s.name: posed_positions(out, s, world_out) for s in subs}
+        want_sk = np.concatenate([before[s.name] for s in src.submeshes() if s.name in ("Strip", "Glasses")])  # traversal order
+        assert np.abs(after[skinned[0].name] - want_sk).max() < 1e-5
+        assert np.abs(after[static[0].name] - before["Prop"]).max() < 1e-5
+    # the mirroring scale flipped the winding back: face normals still agree with NORMAL
+    prim = out.primitive(static[0])
+    p = prim.attributes["POSITION"].astype(np.float64)
+    t = prim.triangles()
+    fn = np.cross(p[t[:, 1]] - p[t[:, 0]], p[t[:, 2]] - p[t[:, 0]])
+    assert ((fn * prim.attributes["NORMAL"][t[:, 0]]).sum(1) > 0).all()
+
+
+def test_render_states_one_draw_call_each():
+    a = skinned_strip()
+    specs = [("OPAQUE", 0.5, False), ("OPAQUE", 0.5, False), ("BLEND", 0.5, False), ("MASK", 0.5, False), ("MASK", 0.3, False), ("OPAQUE", 0.5, True)]
+    a.materials = [Material(f"m{k}", base_color_factor=(0.1 * k, 0.5, 0.5, 0.8), alpha_mode=am, alpha_cutoff=c, double_sided=ds) for k, (am, c, ds) in enumerate(specs)]
+    prim = a.meshes[0].primitives[0]
+    a.meshes[0].primitives = []
+    for k in range(len(specs)):
+        q = prim.copy()
+        q.material = k
+        q.attributes["POSITION"] = q.attributes["POSITION"] + np.float32(k)
+        a.meshes[0].primitives.append(q)
+    m = _run(a)
+    assert m["draw_calls_before"] == 6 and m["draw_calls_after"] == 5
+    mats = [a.materials[a.primitive(s).material] for s in a.submeshes()]
+    assert sorted((x.alpha_mode, x.alpha_cutoff if x.alpha_mode == "MASK" else None, x.double_sided) for x in mats) == sorted(
+        {(am, c if am == "MASK" else None, ds) for am, c, ds in specs}
+    )
+    # every draw reads the same atlas
+    assert len({x.base_color_texture.index for x in mats}) == 1
+    assert m["texel_density"] and all(r["method"] == "palette" for r in m["texel_density"])
+
+
+def test_morph_targets_merge_by_name_with_positions_and_normals():
+    a = skinned_strip()
+    p0 = a.meshes[0].primitives[0]
+    n = p0.vertex_count
+    rng = np.random.default_rng(1)
+    p0.targets.append({"POSITION": rng.normal(0, 0.01, (n, 3)).astype(np.float32), "NORMAL": rng.normal(0, 0.1, (n, 3)).astype(np.float32)})
+    a.meshes[0].target_names = ["bulge", "smile"]
+    a.meshes[0].weights = [0.0, 0.0]
+    # a second skinned mesh with only "smile" and "blink", a third with none
+    p1 = p0.copy()
+    p1.attributes["POSITION"] = p1.attributes["POSITION"] + np.float32([0.5, 0, 0])
+    p1.targets = [{"POSITION": rng.normal(0, 0.01, (n, 3)).astype(np.float32)}, {"POSITION": rng.normal(0, 0.01, (n, 3)).astype(np.float32)}]
+    p2 = p0.copy()
+    p2.targets = []
+    p2.attributes["POSITION"] = p2.attributes["POSITION"] + np.float32([-0.5, 0, 0])
+    a.meshes.append(Mesh("Other", [p1], weights=[0.0, 0.3], target_names=["smile", "blink"]))
+    a.meshes.append(Mesh("Plain", [p2]))
+    a.nodes += [Node(name="Other", mesh=1, skin=0), Node(name="Plain", mesh=2, skin=0)]
+    a.nodes[0].children += [4, 5]
+    import copy
+
+    src = copy.deepcopy(a)
+    _run(a)
+    (sm,) = a.submeshes()
+    mesh = a.meshes[sm.mesh]
+    assert mesh.target_names == ["bulge", "smile", "blink"]
+    assert mesh.weights == [0.0, 0.0, 0.3]
+    prim = a.primitive(sm)
+    assert all(set(t) == {"POSITION", "NORMAL"} for t in prim.targets)
+    world = _pose(src)
+    for morphs in ({"smile": 1.0}, {"bulge": 0.7, "blink": 1.0}):
+        before = _posed_by_name(src, world, morphs)
+        want = np.concatenate([before["Strip"], before["Other"], before["Plain"]])
+        assert np.abs(posed_positions(a, sm, _pose(a), morphs) - want).max() < 1e-5
+    # normal deltas of "smile" kept for the first part, zero for the others
+    k = mesh.target_names.index("smile")
+    assert np.allclose(prim.targets[k]["NORMAL"][:n], p0.targets[1]["NORMAL"])
+    assert not prim.targets[k]["NORMAL"][n:].any()
+
+
+def test_two_skins_become_one_joint_list():
+    a = skinned_strip()
+    # a second skin over the same joints plus a new one, bound with a shifted bind pose
+    a.nodes.append(Node(name="tip", translation=(0, 0.4, 0)))
+    a.nodes[2].children.append(4)
+    shift = trs_matrix(t=(0.0, 0.0, 0.2))
+    ibm = np.array([a.skins[0].inverse_bind_matrices[1] @ shift, np.linalg.inv(a.world_matrices()[4]) @ shift])
+    a.skins.append(Skin(joints=[2, 4], inverse_bind_matrices=ibm, name="second"))
+    pos, uv, tris = grid(2, 4)
+    n = len(pos)
+    pos = pos - np.float32([0, 0, 0.2])  # bind-space positions for the shifted bind
+    j = np.zeros((n, 4), np.uint16)
+    j[:, 1] = 1
+    w = np.zeros((n, 4), np.float32)
+    w[:, 0] = 0.5
+    w[:, 1] = 0.5
+    a.meshes.append(Mesh("Second", [Primitive({"POSITION": pos, "NORMAL": np.tile([[0, 0, 1.0]], (n, 1)).astype(np.float32), "JOINTS_0": j, "WEIGHTS_0": w}, tris.reshape(-1), material=0)]))
+    a.nodes.append(Node(name="Second", mesh=1, skin=1))
+    a.nodes[0].children.append(5)
+    import copy
+
+    src = copy.deepcopy(a)
+    _run(a)
+    assert len(a.skins) == 1 and len(a.skins[0].joints) == 3
+    (sm,) = a.submeshes()
+    for deg in (0.0, 35.0):
+        before = _posed_by_name(src, _pose(src, deg=deg))
+        after = posed_positions(a, sm, _pose(a, deg=deg))
+        assert np.abs(after - np.concatenate([before["Strip"], before["Second"]])).max() < 1e-5
+
+
+def test_weight_animations_move_to_the_merged_node():
+    a = skinned_strip()
+    p1 = a.meshes[0].primitives[0].copy()
+    a.meshes.append(Mesh("Other", [p1], weights=[0.0], target_names=["smile"]))
+    a.nodes.append(Node(name="Other", mesh=1, skin=0))
+    a.nodes[0].children.append(4)
+    t = np.array([0.0, 1.0], np.float32)
+    a.animations = [
+        Animation(
+            "talk",
+            [AnimationChannel(0, 3, "weights"), AnimationChannel(1, 4, "weights"), AnimationChannel(2, 2, "rotation")],
+            [AnimationSampler(t, np.array([0.0, 1.0], np.float32)), AnimationSampler(np.array([0.0, 0.5, 1.0], np.float32), np.array([0.0, 1.0, 0.0], np.float32)),
+             AnimationSampler(t, np.array([[0, 0, 0, 1], [0, 0, 0, 1]], np.float32))],
+        )
+    ]
+    _run(a)
+    (sm,) = a.submeshes()
+    anim = a.animations[0]
+    wch = [c for c in anim.channels if c.path == "weights"]
+    assert len(wch) == 1 and wch[0].node == sm.node
+    s = anim.samplers[wch[0].sampler]
+    names = a.meshes[sm.mesh].target_names
+    vals = s.output.reshape(len(s.input), len(names))
+    assert list(s.input) == [0.0, 0.5, 1.0]
+    assert np.allclose(vals[:, names.index("bulge")], [0.0, 0.5, 1.0])
+    assert np.allclose(vals[:, names.index("smile")], [0.0, 1.0, 0.0])
+    assert any(c.path == "rotation" and a.nodes[c.node].name == "child" for c in anim.channels)
+
+
+def test_textured_parts_merge_and_roundtrip(tmp_path):
+    from tests.test_atlas import _add_texture, _pattern, _quantised
+
+    a = _rig()
+    tex = _quantised(_pattern(64, 32, 1))
+    a.materials[1].base_color_texture = TextureRef(_add_texture(a, tex))
+    tri_before = sum(a.primitive(s).triangle_count for s in a.submeshes())
+    m = _run(a)
+    assert m["texture_bytes_after"] > 0 and m["atlas"]["width"] >= 64
+    methods = {r["part"]: r["method"] for r in m["texel_density"]}
+    assert methods["Glasses"] == "box" and methods["Strip"] == "palette"
+    path = tmp_path / "merged.glb"
+    gltf_io.save(a, path)
+    b = gltf_io.load(path)
+    assert sum(b.primitive(s).triangle_count for s in b.submeshes()) == tri_before
+    assert len(b.submeshes()) == 2 and len(b.skins) == 1
+    assert b.meshes[b.submeshes()[0].mesh].target_names == ["bulge"]
+    assert all("TEXCOORD_0" in b.primitive(s).attributes for s in b.submeshes())
+
+
+def test_animated_static_node_is_left_alone():
+    a = _rig()
+    a.animations = [Animation("spin", [AnimationChannel(0, 5, "rotation")], [AnimationSampler(np.array([0.0, 1.0], np.float32), np.array([[0, 0, 0, 1], [0, 0, 0, 1]], np.float32))])]
+    m = _run(a)
+    assert [s["part"] for s in m["skipped"]] == ["Prop"]
+    assert "Prop" in {s.name for s in a.submeshes()}
+
+
+def test_makehuman_merges_to_at_most_three_draw_calls(makehuman_path, tmp_path):
+    src = gltf_io.load(makehuman_path)
+    a = gltf_io.load(makehuman_path)
+    tri_before = sum(a.primitive(s).triangle_count for s in a.submeshes())
+    m = _run(a)
+    assert m["draw_calls_before"] == 10 and m["draw_calls_after"] <= 3
+    assert m["materials_after"] <= 3
+    assert m["atlas"]["density_scale"] == 1.0  # the eye texture keeps its texel density
+    assert len(a.skins) == 1 and len(a.skins[0].joints) == len(src.skins[0].joints)
+    # posed geometry is the same (a neck and an arm bent)
+    def bend(asset):
+        local = {}
+        for name, deg in (("neck01", 25.0), ("upperarm01.L", -50.0)):
+            j = asset.node_index(name)
+            local[j] = asset.nodes[j].local_matrix() @ trs_matrix(r=_rot((1, 0, 0), deg))
+        return asset.world_matrices(local)
+
+    before = np.concatenate([posed_positions(src, s, bend(src)) for s in src.submeshes()])
+    after = np.concatenate([posed_positions(a, s, bend(a)) for s in a.submeshes()])
+    assert len(before) == len(after)
+    assert np.abs(np.sort(before, axis=0) - np.sort(after, axis=0)).max() < 1e-4
+    path = tmp_path / "mh_merged.glb"
+    gltf_io.save(a, path)
+    b = gltf_io.load(path)
+    assert sum(b.primitive(s).triangle_count for s in b.submeshes()) == tri_before
+
+
+def test_makehuman_renders_match_unmerged(makehuman_path):
+    pytest.importorskip("pyrender")
+    try:
+        from pipeline.render import avatar_frame, render_views
+        from pipeline.render.imgdiff import compare_images
+    except ImportError as e:  # the render package is built alongside this op
+        pytest.skip(f"render validation not available: {e}")
+    src = gltf_io.load(makehuman_path)
+    a = gltf_io.load(makehuman_path)
+    _run(a)
+    fr = avatar_frame(src)
+    views = ["face", "upper_body", "full"]
+    ra = render_views(src, views, size=256, frame=fr)
+    rb = render_views(a, views, size=256, frame=fr)
+    for v in views:
+        r = compare_images(ra[v], rb[v])
+        assert r["passed"], (v, r)
