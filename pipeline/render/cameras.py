@@ -156,8 +156,9 @@ def avatar_frame(asset: Asset, world: np.ndarray | None = None, morphs: dict[str
         el, er = np.array([x + 0.018 * h, y, z]), np.array([x - 0.018 * h, y, z])
 
     # facing: eyes in front of the head joint (or of the body's centre)
+    # (estimated eyes say nothing: then the glTF convention, +Z, holds)
     ref = head if head is not None else centre
-    dz = float((el[2] + er[2]) / 2 - ref[2])
+    dz = float((el[2] + er[2]) / 2 - ref[2]) if src != "bounds" else 1.0
     forward = np.array([0.0, 0.0, 1.0 if dz >= 0 else -1.0])
 
     ipd = max(float(np.linalg.norm(el - er)), 0.02 * h)
