@@ -16,6 +16,7 @@ OP_MODULES = [
     "merge",
     "decimate",
     "fit_budget",
+    "cards",
 ]
 
 

@@ -1,0 +1,542 @@
+"""The shared decimation kernel: reduce one primitive, keep what an avatar needs.
+
+Why a kernel of our own around fast-simplification rather than calling it directly:
+a glTF primitive is split at UV seams and hard normals (one position, several
+vertices), and it carries skin weights and morph deltas that a plain simplifier drops.
+So the kernel
+
+1. welds vertices by position, so the simplifier sees the real surface (a seam is not a
+   border, and both sides of a seam move together: no cracks);
+2. runs ``fast_simplification.simplify(..., return_collapses=True)`` on the welded mesh
+   and replays the collapse history (a union-find over ``collapses``) so every welded
+   vertex knows the surviving vertex it was merged into;
+3. gives every output corner a *source vertex* from the input: the input vertex of that
+   corner when it survived, otherwise the split of the surviving position whose UV (and
+   normal) is nearest to the corner's own, i.e. the same UV chart.  Every output vertex is
+   therefore an input vertex (UVs, normals, tangents, colours, skin joints/weights, morph
+   deltas copied exactly, skin weights renormalised to the top 4) placed at the
+   simplifier's optimal position.
+
+Locks: ``lock_borders`` keeps open-border vertices fixed; ``lock_seams`` and
+``lock_materials`` fix the chosen vertices by making them border vertices of the
+simplifier's input (a tiny extra triangle per vertex, removed afterwards), which needs
+the simplifier's border preservation, so open borders are then fixed as well.
+
+The ``"meshlab"`` backend runs pymeshlab's quadric edge collapse (the texture-aware
+variant when UVs exist, which keeps per-wedge UVs) and maps the other attributes back
+from the nearest input vertex in position+UV space.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.asset import Primitive
+
+SKIN_SETS = (("JOINTS_0", "WEIGHTS_0"), ("JOINTS_1", "WEIGHTS_1"))
+
+
+class DecimationError(ValueError):
+    """A request the kernel cannot satisfy (bad target, not a triangle primitive)."""
+
+
+# ----------------------------------------------------------------------------- helpers
+def weld_by_position(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(welded_positions (m, 3), welded_id per vertex (n,))`` for exactly equal positions."""
+    uniq, inv = np.unique(np.asarray(positions), axis=0, return_inverse=True)
+    return uniq.astype(np.float64), inv.reshape(-1).astype(np.int64)
+
+
+def _splits_table(welded: np.ndarray, m: int) -> np.ndarray:
+    """``(m, K)`` input vertices per welded vertex, padded with -1 (K = most splits)."""
+    order = np.argsort(welded, kind="stable")
+    counts = np.bincount(welded, minlength=m)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    rank = np.arange(len(order)) - starts[welded[order]]
+    table = np.full((m, max(int(counts.max(initial=1)), 1)), -1, dtype=np.int64)
+    table[welded[order], rank] = order
+    return table
+
+
+def _resolve(parent: np.ndarray) -> np.ndarray:
+    """Follow collapse chains to their root by pointer jumping (O(log depth) passes)."""
+    rep = parent.copy()
+    while True:
+        nxt = rep[rep]
+        if np.array_equal(nxt, rep):
+            return rep
+        rep = nxt
+
+
+def border_vertices(tris: np.ndarray, n: int) -> np.ndarray:
+    """Boolean mask of vertices on an open border (an edge used by one triangle)."""
+    e = np.sort(np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]]), axis=1)
+    uniq, cnt = np.unique(e, axis=0, return_counts=True)
+    mask = np.zeros(n, dtype=bool)
+    mask[uniq[cnt == 1].ravel()] = True
+    return mask
+
+
+def seam_vertices(prim: Primitive, welded: np.ndarray, m: int) -> np.ndarray:
+    """Welded vertices whose splits disagree on any TEXCOORD_n (UV seams)."""
+    seam = np.zeros(m, dtype=bool)
+    for name, uv in prim.attributes.items():
+        if not name.startswith("TEXCOORD_"):
+            continue
+        uv = uv.astype(np.float64)
+        lo = np.full((m, uv.shape[1]), np.inf)
+        hi = np.full((m, uv.shape[1]), -np.inf)
+        np.minimum.at(lo, welded, uv)
+        np.maximum.at(hi, welded, uv)
+        seam |= np.any(hi - lo > 1e-6, axis=1)
+    return seam
+
+
+def _match_features(prim: Primitive) -> np.ndarray | None:
+    """Per-vertex features that tell the UV chart / smoothing group of a split."""
+    feats = []
+    for name in sorted(prim.attributes):
+        if name.startswith("TEXCOORD_"):
+            feats.append(prim.attributes[name].astype(np.float64))
+    if "NORMAL" in prim.attributes:
+        feats.append(0.1 * prim.attributes["NORMAL"].astype(np.float64))
+    return np.concatenate(feats, axis=1) if feats else None
+
+
+def top4_weights(joints_sets: list[np.ndarray], weight_sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Merge JOINTS_n/WEIGHTS_n sets into the 4 largest influences, renormalised to sum 1."""
+    j = np.concatenate(joints_sets, axis=1).astype(np.int64)
+    w = np.concatenate(weight_sets, axis=1).astype(np.float64)
+    order = np.argsort(-w, axis=1, kind="stable")[:, :4]
+    j = np.take_along_axis(j, order, axis=1)
+    w = np.take_along_axis(w, order, axis=1)
+    if w.shape[1] < 4:
+        pad = 4 - w.shape[1]
+        j = np.pad(j, ((0, 0), (0, pad)))
+        w = np.pad(w, ((0, 0), (0, pad)))
+    s = w.sum(axis=1, keepdims=True)
+    w = np.where(s > 0, w / np.where(s > 0, s, 1.0), w)
+    j = np.where(w > 0, j, 0)
+    return j.astype(np.uint16), w.astype(np.float32)
+
+
+def _merge_skin(joints: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sum weights of repeated joints per row of ``(n, m)`` pairs, then keep the top 4."""
+    n, mcols = joints.shape
+    j = joints.astype(np.int64)
+    key = np.arange(n)[:, None] * (int(j.max(initial=0)) + 1) + j
+    uk, inv = np.unique(key.ravel(), return_inverse=True)
+    sums = np.bincount(inv, weights=weights.ravel().astype(np.float64), minlength=len(uk))
+    merged_j = np.zeros((n, mcols), dtype=np.int64)
+    merged_w = np.zeros((n, mcols))
+    rows = uk // (int(j.max(initial=0)) + 1)
+    first = np.searchsorted(rows, np.arange(n))
+    col = np.arange(len(uk)) - first[rows]
+    merged_j[rows, col] = uk - rows * (int(j.max(initial=0)) + 1)
+    merged_w[rows, col] = sums
+    return top4_weights([merged_j], [merged_w])
+
+
+def _rebuild(prim: Primitive, src: np.ndarray, positions: np.ndarray, tris: np.ndarray, overrides: dict | None = None,
+             interp: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> Primitive:
+    """New primitive whose vertex k copies input vertex ``src[k]`` (attributes and morph deltas).
+
+    ``interp = (mask, corner vertices (k, 3), barycentric (k, 3))`` re-samples the
+    continuous attributes (normals, colours, skin weights, morph deltas; not UVs, which
+    are chart-local) of the ``mask`` vertices at their new position on the input surface,
+    so a vertex moved by optimal placement deforms like the surface it now lies on.
+    """
+    attrs = {}
+    for name, a in prim.attributes.items():
+        if name.startswith(("JOINTS_", "WEIGHTS_")):
+            continue
+        attrs[name] = np.ascontiguousarray(a[src])
+    attrs["POSITION"] = np.ascontiguousarray(positions, dtype=np.float32)
+    sets = [(j, w) for j, w in SKIN_SETS if j in prim.attributes and w in prim.attributes]
+    if sets:
+        jj, ww = top4_weights([prim.attributes[j][src] for j, _ in sets], [prim.attributes[w][src] for _, w in sets])
+        attrs["JOINTS_0"], attrs["WEIGHTS_0"] = jj, ww
+    targets = [{k: np.ascontiguousarray(v[src]) for k, v in t.items()} for t in prim.targets]
+    if interp is not None and interp[0].any():
+        mask, corners, bary = interp
+        for name in attrs:
+            if name.startswith(("NORMAL", "COLOR_", "TANGENT")) and name in prim.attributes:
+                val = np.einsum("kc,kcd->kd", bary, prim.attributes[name][corners].astype(np.float64))
+                if name == "NORMAL":
+                    val /= np.maximum(np.linalg.norm(val, axis=1, keepdims=True), 1e-12)
+                if name == "TANGENT":
+                    val[:, :3] /= np.maximum(np.linalg.norm(val[:, :3], axis=1, keepdims=True), 1e-12)
+                    val[:, 3] = np.sign(prim.attributes[name][src[mask], 3])
+                attrs[name][mask] = val.astype(attrs[name].dtype)
+        if sets:
+            cj = np.concatenate([prim.attributes[j][corners] for j, _ in sets], axis=2).reshape(len(corners), -1)
+            cw = np.concatenate([prim.attributes[w][corners] * bary[:, :, None] for _, w in sets], axis=2).reshape(len(corners), -1)
+            mj, mw = _merge_skin(cj, cw)
+            attrs["JOINTS_0"][mask], attrs["WEIGHTS_0"][mask] = mj, mw
+        for t, tin in zip(targets, prim.targets):
+            for k in t:
+                t[k][mask] = np.einsum("kc,kcd->kd", bary, tin[k][corners].astype(np.float64)).astype(t[k].dtype)
+    for k, v in (overrides or {}).items():
+        attrs[k] = np.ascontiguousarray(v, dtype=np.float32)
+    return Primitive(
+        attributes=attrs,
+        indices=np.ascontiguousarray(tris.reshape(-1)).astype(np.uint32),
+        mode=4,
+        material=prim.material,
+        targets=targets,
+        extras=dict(prim.extras),
+        extensions=dict(prim.extensions),
+    )
+
+
+def _target_count(n_tris: int, target_triangles: int | None, ratio: float | None) -> int:
+    if (target_triangles is None) == (ratio is None):
+        raise DecimationError("give exactly one of target_triangles or ratio")
+    if ratio is not None:
+        if not 0 < ratio <= 1:
+            raise DecimationError(f"ratio must be in (0, 1], got {ratio}")
+        return max(int(round(n_tris * ratio)), 1)
+    if target_triangles < 1:
+        raise DecimationError(f"target_triangles must be >= 1, got {target_triangles}")
+    return int(min(target_triangles, n_tris))
+
+
+# ----------------------------------------------------------------------------- backends
+def _fast(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool, lock_mask: np.ndarray | None, agg: float, guide: np.ndarray | None = None):
+    import fast_simplification
+
+    pos = prim.positions
+    wpos, welded = weld_by_position(pos)
+    m = len(wpos)
+    wtris = welded[tris]
+    good = (wtris[:, 0] != wtris[:, 1]) & (wtris[:, 1] != wtris[:, 2]) & (wtris[:, 0] != wtris[:, 2])
+    tris, wtris = tris[good], wtris[good]
+    if len(tris) == 0:
+        raise DecimationError("primitive has no non-degenerate triangles")
+    locked = np.zeros(m, dtype=bool) if lock_mask is None else lock_mask.copy()
+    # the simplifier chooses collapses on the guide shape (rest pose plus deformations),
+    # positions are then recomputed for the rest shape by replaying the same collapses
+    gpos = wpos
+    if guide is not None:
+        gpos = np.zeros_like(wpos)
+        gpos[welded] = np.asarray(guide, dtype=np.float64)
+    sim_pos, sim_gpos, sim_tris = wpos, gpos, wtris
+    n_dummy = 0
+    if locked.any():
+        # make each locked vertex a border vertex with a tiny triangle of two new vertices
+        lv = np.flatnonzero(locked)
+        eps = 1e-5 * max(float(np.linalg.norm(np.ptp(wpos, axis=0))), 1e-9)
+        ex, ey = np.array([eps, 0.0, 0.0]), np.array([0.0, eps, 0.0])
+        ids1 = m + np.arange(len(lv))
+        ids2 = m + len(lv) + np.arange(len(lv))
+        sim_pos = np.concatenate([wpos, wpos[lv] + ex, wpos[lv] + ey])
+        sim_gpos = np.concatenate([gpos, gpos[lv] + ex, gpos[lv] + ey])
+        sim_tris = np.concatenate([wtris, np.stack([lv, ids1, ids2], axis=1)])
+        n_dummy = len(lv)
+    preserve = bool(lock_borders or n_dummy)
+    want = min(target + n_dummy, len(sim_tris))
+    collapses = np.zeros((0, 2), dtype=np.int64)
+    if want < len(sim_tris):
+        sim_out, _faces, collapses = fast_simplification.simplify(
+            sim_gpos, sim_tris.astype(np.int32), target_count=int(want), agg=float(agg),
+            preserve_border=preserve, return_collapses=True,
+        )
+        collapses = np.asarray(collapses, dtype=np.int64).reshape(-1, 2)
+    parent = np.arange(len(sim_pos))
+    if len(collapses):
+        parent[collapses[:, 1]] = collapses[:, 0]
+    rep = _resolve(parent)
+    new_wpos = wpos.copy()
+    if len(collapses):
+        alive = np.zeros(len(sim_pos), dtype=bool)
+        alive[np.unique(rep[sim_tris])] = True
+        surv = np.flatnonzero(alive)
+        if guide is None and len(surv) == len(sim_out):
+            # simplify returns surviving vertices in ascending index order (compact_mesh)
+            keep = surv < m
+            new_wpos[surv[keep]] = sim_out[keep]
+        else:
+            rp, _rt, mapping = fast_simplification.replay_simplification(sim_pos, sim_tris.astype(np.int32), collapses.astype(np.int32))
+            keep = surv[surv < m]
+            ok = (mapping[keep] >= 0) & (mapping[keep] < len(rp))
+            new_wpos[keep[ok]] = rp[mapping[keep[ok]]]
+    rtris = rep[wtris]
+    ok = (rtris[:, 0] != rtris[:, 1]) & (rtris[:, 1] != rtris[:, 2]) & (rtris[:, 0] != rtris[:, 2])
+    tris_in, rtris = tris[ok], rtris[ok]
+    # choose a source input vertex per output corner
+    corner_v = tris_in.reshape(-1)
+    corner_r = rtris.reshape(-1)
+    src = corner_v.copy()
+    moved = welded[corner_v] != corner_r
+    if moved.any():
+        table = _splits_table(welded, m)
+        cand = table[corner_r[moved]]  # (c, K)
+        feats = _match_features(prim)
+        if feats is None or table.shape[1] == 1:
+            src[moved] = cand[:, 0]
+        else:
+            fv = feats[corner_v[moved]][:, None, :]
+            fc = feats[np.maximum(cand, 0)]
+            d = np.linalg.norm(fc - fv, axis=2)
+            d[cand < 0] = np.inf
+            src[moved] = cand[np.arange(len(cand)), np.argmin(d, axis=1)]
+    uniq_src, inv = np.unique(src, return_inverse=True)
+    out_tris = inv.reshape(-1, 3)
+    positions = new_wpos[welded[uniq_src]]
+    return uniq_src, positions, out_tris
+
+
+def _meshlab(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool, lock_mask: np.ndarray | None, agg: float):
+    import pymeshlab
+    from scipy.spatial import cKDTree
+
+    pos = prim.positions
+    wpos, welded = weld_by_position(pos)
+    wtris = welded[tris]
+    good = (wtris[:, 0] != wtris[:, 1]) & (wtris[:, 1] != wtris[:, 2]) & (wtris[:, 0] != wtris[:, 2])
+    tris, wtris = tris[good], wtris[good]
+    uv = prim.attributes.get("TEXCOORD_0")
+    kwargs = {}
+    if lock_mask is not None and lock_mask.any():
+        kwargs["f_scalar_array"] = (~lock_mask[wtris].any(axis=1)).astype(np.float64)
+    ms = pymeshlab.MeshSet()
+    if uv is not None:
+        # pymeshlab's wedge-UV constructor leaves the texture index unset, which the
+        # texture-aware filter rejects; per-vertex UVs transferred to wedges set it, and
+        # merging equal positions then welds the seams while keeping the wedge UVs.
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=pos.astype(np.float64), face_matrix=tris.astype(np.int32),
+                                   v_tex_coords_matrix=uv.astype(np.float64), **kwargs))
+        ms.compute_texcoord_transfer_vertex_to_wedge()
+        ms.meshing_merge_close_vertices(threshold=pymeshlab.PercentageValue(0.0))
+    else:
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=wpos, face_matrix=wtris.astype(np.int32), **kwargs))
+    selected = False
+    if "f_scalar_array" in kwargs:
+        ms.compute_selection_by_condition_per_face(condselect="fq > 0.5")
+        selected = True
+    common = dict(targetfacenum=int(target), preserveboundary=bool(lock_borders), optimalplacement=True,
+                  preservenormal=True, selected=selected, qualitythr=float(np.clip(1.0 - agg / 10.0, 0.0, 1.0)))
+    if uv is not None:
+        ms.meshing_decimation_quadric_edge_collapse_with_texture(**common)
+    else:
+        ms.meshing_decimation_quadric_edge_collapse(preservetopology=False, **common)
+    out = ms.current_mesh()
+    vpos = out.vertex_matrix()
+    ftri = out.face_matrix().astype(np.int64)
+    # output vertices: one per (position, uv) wedge
+    if uv is not None:
+        wuv = out.wedge_tex_coord_matrix().reshape(-1, 2)
+        key = np.concatenate([ftri.reshape(-1, 1).astype(np.float64), np.round(wuv, 7)], axis=1)
+        ukey, inv = np.unique(key, axis=0, return_inverse=True)
+        vid = ukey[:, 0].astype(np.int64)
+        new_uv = ukey[:, 1:]
+        out_tris = inv.reshape(-1, 3)
+    else:
+        vid = np.unique(ftri)
+        remap = np.full(len(vpos), -1, dtype=np.int64)
+        remap[vid] = np.arange(len(vid))
+        out_tris = remap[ftri]
+        new_uv = None
+    positions = vpos[vid]
+    # map the other attributes from the nearest input vertex (position, then UV chart)
+    scale = float(np.linalg.norm(np.ptp(pos, axis=0))) or 1.0
+    if new_uv is not None:
+        tree = cKDTree(np.concatenate([pos / scale, uv * 0.05], axis=1))
+        _, src = tree.query(np.concatenate([positions / scale, new_uv * 0.05], axis=1))
+    else:
+        _, src = cKDTree(pos).query(positions)
+    overrides = {"TEXCOORD_0": new_uv} if new_uv is not None else None
+    return np.asarray(src, dtype=np.int64), positions, out_tris, overrides
+
+
+# ----------------------------------------------------------------------------- public API
+def decimate_primitive(
+    prim: Primitive,
+    target_triangles: int | None = None,
+    ratio: float | None = None,
+    max_error: float | None = None,
+    backend: str = "fast",
+    lock_borders: bool = False,
+    lock_seams: bool = False,
+    lock_materials: bool = False,
+    aggressiveness: float = 7.0,
+    locked_positions: np.ndarray | None = None,
+    error_samples: int = 10000,
+    seed: int = 0,
+    guide_positions: np.ndarray | None = None,
+) -> tuple[Primitive, dict]:
+    """Decimate one triangle primitive, carrying every vertex attribute and morph target.
+
+    Parameters
+    ----------
+    prim : Primitive
+        Mode-4 primitive; not modified.
+    target_triangles, ratio, max_error
+        Exactly one target: a triangle count, a fraction of the input triangles (0, 1],
+        or the largest Hausdorff distance allowed relative to the bounding-box diagonal
+        (found by bisection on the ratio, since the simplifier has no error stop).
+    backend : {"fast", "meshlab"}
+        fast-simplification with collapse replay, or pymeshlab quadric edge collapse.
+    lock_borders, lock_seams, lock_materials
+        Keep open-border vertices, UV-seam vertices, or ``locked_positions`` (the positions
+        this primitive shares with primitives of other materials) fixed.
+    aggressiveness : float
+        fast-simplification's ``agg`` (lower is more careful, slower, may miss the target);
+        for meshlab it sets the quality threshold ``1 - agg/10``.
+    locked_positions : (k, 3) array, optional
+        Extra positions to lock when ``lock_materials`` is set.
+    guide_positions : (n, 3) array, optional
+        The primitive's vertices in a deformed shape (see :func:`deformation_guide`):
+        the fast backend chooses its collapses on this shape and replays them on the
+        rest shape, so regions that bend (skin-weight blends) or move (morphs) keep the
+        vertices they need when posed.  Without it, morph deltas at weight 1 are used
+        when the primitive has morph targets.  Ignored by the meshlab backend.
+
+    Returns
+    -------
+    (Primitive, dict)
+        The new primitive and ``{"triangles_before", "triangles_after", "vertices_before",
+        "vertices_after", "ratio", "hausdorff_mean_rel", "hausdorff_max_rel", "backend"}``.
+    """
+    from pipeline.geom_error import hausdorff
+
+    if prim.mode != 4:
+        raise DecimationError(f"only triangle primitives (mode 4) can be decimated, got mode {prim.mode}")
+    if backend not in ("fast", "meshlab"):
+        raise DecimationError(f"unknown backend {backend!r} (use 'fast' or 'meshlab')")
+    tris = prim.triangles().astype(np.int64)
+    n_tris = len(tris)
+    given = sum(x is not None for x in (target_triangles, ratio, max_error))
+    if given != 1:
+        raise DecimationError("give exactly one of target_triangles, ratio or max_error")
+    if n_tris == 0:
+        raise DecimationError("primitive has no triangles")
+
+    if max_error is not None:
+        if max_error <= 0:
+            raise DecimationError(f"max_error must be > 0, got {max_error}")
+        kw = dict(backend=backend, lock_borders=lock_borders, lock_seams=lock_seams, lock_materials=lock_materials,
+                  aggressiveness=aggressiveness, locked_positions=locked_positions, error_samples=error_samples, seed=seed,
+                  guide_positions=guide_positions)
+        best = (prim.copy(), _info(prim, prim, backend, 0.0, 0.0, 1.0))
+        lo, hi = 0.0, 1.0  # lo fails (or untested), hi passes
+        for _ in range(8):
+            mid = 0.5 * (lo + hi)
+            if mid * n_tris < 4:
+                lo = mid
+                continue
+            cand, info = decimate_primitive(prim, ratio=mid, **kw)
+            if info["hausdorff_max_rel"] <= max_error:
+                hi, best = mid, (cand, info)
+            else:
+                lo = mid
+        best[1]["max_error"] = float(max_error)
+        return best
+
+    target = _target_count(n_tris, target_triangles, ratio)
+    if target >= n_tris:
+        out = prim.copy()
+        return out, _info(prim, out, backend, 0.0, 0.0, 1.0)
+
+    lock_mask = None
+    if lock_seams or (lock_materials and locked_positions is not None and len(locked_positions)):
+        wpos, welded = weld_by_position(prim.positions)
+        lock_mask = np.zeros(len(wpos), dtype=bool)
+        if lock_seams:
+            lock_mask |= seam_vertices(prim, welded, len(wpos))
+        if lock_materials and locked_positions is not None and len(locked_positions):
+            lp = np.unique(np.asarray(locked_positions, dtype=np.float64), axis=0)
+            allp = np.concatenate([wpos, lp])
+            _, inv = np.unique(allp, axis=0, return_inverse=True)
+            inv = inv.reshape(-1)
+            lock_mask |= np.isin(inv[: len(wpos)], inv[len(wpos):])
+
+    if backend == "fast":
+        guide = guide_positions
+        if guide is None and prim.targets:
+            guide = prim.positions.astype(np.float64) + sum(t["POSITION"].astype(np.float64) for t in prim.targets if "POSITION" in t)
+        if guide is not None and np.shape(guide) != prim.positions.shape:
+            raise DecimationError(f"guide_positions has shape {np.shape(guide)}, expected {prim.positions.shape}")
+        src, positions, out_tris = _fast(prim, tris, target, lock_borders, lock_mask, aggressiveness, guide)
+        overrides = None
+        moved = np.linalg.norm(positions - prim.positions[src], axis=1) > 0
+        interp = None
+        if moved.any():
+            from pipeline.geom_error import closest_on_surface
+
+            ti, bary = closest_on_surface(positions[moved], prim.positions, tris)
+            interp = (moved, tris[ti], bary)
+    else:
+        src, positions, out_tris, overrides = _meshlab(prim, tris, target, lock_borders, lock_mask, aggressiveness)
+        from pipeline.geom_error import closest_on_surface
+
+        ti, bary = closest_on_surface(positions, prim.positions, tris)
+        interp = (np.ones(len(positions), dtype=bool), tris[ti], bary)
+    out = _rebuild(prim, src, positions, out_tris, overrides, interp)
+    err = hausdorff(prim.positions, tris, out.positions, out_tris, samples=error_samples, seed=seed)
+    return out, _info(prim, out, backend, err["mean_rel"], err["max_rel"], len(out_tris) / n_tris)
+
+
+def _info(before: Primitive, after: Primitive, backend: str, mean_rel: float, max_rel: float, ratio: float) -> dict:
+    return {
+        "triangles_before": int(before.triangle_count),
+        "triangles_after": int(after.triangle_count),
+        "vertices_before": int(before.vertex_count),
+        "vertices_after": int(after.vertex_count),
+        "ratio": float(ratio),
+        "hausdorff_mean_rel": float(mean_rel),
+        "hausdorff_max_rel": float(max_rel),
+        "backend": backend,
+    }
+
+
+def stress_pose(asset, skin_index: int, angle_deg: float = 35.0) -> np.ndarray:
+    """World matrices of a pose bending every joint of a skin by ``angle_deg``.
+
+    Each joint turns about an axis perpendicular to its bone (towards its first child
+    joint), so every skin-weight blend region is curved; a decimation judged on this
+    shape keeps the vertices those regions need to bend smoothly.
+    """
+    skin = asset.skins[skin_index]
+    joints = set(skin.joints)
+    t = np.radians(angle_deg)
+    local = {}
+    for j in skin.joints:
+        node = asset.nodes[j]
+        m = node.local_matrix()
+        kids = [c for c in node.children if c in joints]
+        d = asset.nodes[kids[0]].local_matrix()[:3, 3] if kids else np.array([0.0, 1.0, 0.0])
+        n = np.linalg.norm(d)
+        d = d / n if n > 1e-9 else np.array([0.0, 1.0, 0.0])
+        e = np.eye(3)[int(np.argmin(np.abs(d)))]
+        ax = np.cross(d, e)
+        ax /= np.linalg.norm(ax)
+        k = np.array([[0, -ax[2], ax[1]], [ax[2], 0, -ax[0]], [-ax[1], ax[0], 0]])
+        r = np.eye(4)
+        r[:3, :3] = np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * (k @ k)
+        local[j] = m @ r
+    return asset.world_matrices(local)
+
+
+def deformation_guide(asset, sm, angle_deg: float = 35.0) -> np.ndarray | None:
+    """Positions of a sub-mesh in its stress pose with every morph at weight 1 (or ``None``).
+
+    ``None`` when the sub-mesh is neither skinned nor morphed (the rest shape is the
+    only shape it has).  Pass the result as ``guide_positions`` to
+    :func:`decimate_primitive`.
+    """
+    from pipeline.anim.skinning import posed_positions
+
+    prim = asset.primitive(sm)
+    node = asset.nodes[sm.node]
+    skinned = node.skin is not None and "JOINTS_0" in prim.attributes and "WEIGHTS_0" in prim.attributes
+    if not skinned and not prim.targets:
+        return None
+    world = stress_pose(asset, node.skin, angle_deg) if skinned else None
+    names = asset.meshes[sm.mesh].target_names or []
+    morphs = {n: 1.0 for n in names}
+    if prim.targets and not names:
+        # unnamed targets: apply deltas directly
+        pts = posed_positions(asset, sm, world, None)
+        return pts + sum(t["POSITION"].astype(np.float64) for t in prim.targets if "POSITION" in t)
+    return posed_positions(asset, sm, world, morphs or None)

@@ -1,0 +1,184 @@
+"""Geometric error between two triangle surfaces (sampled symmetric Hausdorff).
+
+Decimation reports the error it caused as the mean and max distance between the
+surfaces, divided by the bounding-box diagonal of the reference, so that numbers are
+comparable across a 2 cm eyelash and a 1.7 m body.
+
+Two methods:
+
+* ``"fast"`` (default): area-weighted seeded samples (plus every vertex) on each surface,
+  and exact point-to-triangle distances to the ``k`` triangles of the other surface whose
+  centroids are nearest (scipy ``cKDTree``).  Fully vectorised; for decimated meshes the
+  nearest triangle is nearly always among those candidates, so this is within sampling
+  noise of the exact value while taking milliseconds.
+* ``"meshlab"``: pymeshlab's ``get_hausdorff_distance`` both ways; slow but the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def bbox_diagonal(points: np.ndarray) -> float:
+    """Length of the axis-aligned bounding-box diagonal (1.0 for empty/degenerate input)."""
+    if len(points) == 0:
+        return 1.0
+    d = float(np.linalg.norm(np.ptp(np.asarray(points, dtype=np.float64), axis=0)))
+    return d if d > 0 else 1.0
+
+
+def sample_surface(points: np.ndarray, tris: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
+    """``n`` area-weighted random points on the triangles, plus every referenced vertex.
+
+    Vertices are included so the max is never blind to a spike at a vertex.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    if len(t) == 0:
+        return p[:0]
+    a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    verts = p[np.unique(t)]
+    total = area.sum()
+    if n <= 0 or total <= 0:
+        return verts
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(t), size=n, p=area / total)
+    r1 = np.sqrt(rng.random(n))[:, None]
+    r2 = rng.random(n)[:, None]
+    s = (1 - r1) * a[idx] + r1 * (1 - r2) * b[idx] + r1 * r2 * c[idx]
+    return np.concatenate([verts, s])
+
+
+def point_triangle_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, return_closest: bool = False):
+    """Exact distance from points ``q`` to triangles ``(a, b, c)``, row by row (Ericson 5.1.5)."""
+    ab, ac, ap = b - a, c - a, q - a
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = q - b
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = q - c
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        v = np.where(denom != 0, vb / denom, 0.0)
+        w = np.where(denom != 0, vc / denom, 0.0)
+        closest = a + ab * v[:, None] + ac * w[:, None]  # interior
+        # edge regions
+        t_ab = np.clip(np.where(d1 - d3 != 0, d1 / (d1 - d3), 0.0), 0, 1)
+        t_ac = np.clip(np.where(d2 - d6 != 0, d2 / (d2 - d6), 0.0), 0, 1)
+        t_bc = np.clip(np.where((d4 - d3) + (d5 - d6) != 0, (d4 - d3) / ((d4 - d3) + (d5 - d6)), 0.0), 0, 1)
+    on_ab = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+    on_ac = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+    on_bc = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+    closest = np.where(on_bc[:, None], b + (c - b) * t_bc[:, None], closest)
+    closest = np.where(on_ac[:, None], a + ac * t_ac[:, None], closest)
+    closest = np.where(on_ab[:, None], a + ab * t_ab[:, None], closest)
+    closest = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, closest)
+    closest = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, closest)
+    closest = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, closest)
+    if return_closest:
+        return np.linalg.norm(q - closest, axis=1), closest
+    return np.linalg.norm(q - closest, axis=1)
+
+
+def distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: int = 8) -> np.ndarray:
+    """Distance from each ``q`` to the surface ``(points, tris)`` via k nearest-centroid candidates."""
+    p = np.asarray(points, dtype=np.float64)
+    t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    if len(t) == 0 or len(q) == 0:
+        return np.full(len(q), np.inf)
+    cent = p[t].mean(axis=1)
+    k = int(min(k, len(t)))
+    _, cand = cKDTree(cent).query(q, k=k)
+    cand = np.asarray(cand).reshape(len(q), k)
+    qq = np.repeat(q, k, axis=0)
+    tc = t[cand.ravel()]
+    d = point_triangle_distance(qq, p[tc[:, 0]], p[tc[:, 1]], p[tc[:, 2]])
+    return d.reshape(len(q), k).min(axis=1)
+
+
+def closest_on_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """``(triangle index, barycentric (n, 3))`` of each ``q``'s closest point on the surface.
+
+    Used to interpolate vertex attributes at a moved vertex from the surface it came from.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    q = np.asarray(q, dtype=np.float64)
+    cent = p[t].mean(axis=1)
+    k = int(min(k, len(t)))
+    _, cand = cKDTree(cent).query(q, k=k)
+    cand = np.asarray(cand).reshape(len(q), k)
+    tc = t[cand.ravel()]
+    a, b, c = p[tc[:, 0]], p[tc[:, 1]], p[tc[:, 2]]
+    d, cp = point_triangle_distance(np.repeat(q, k, axis=0), a, b, c, return_closest=True)
+    best = d.reshape(len(q), k).argmin(axis=1)
+    row = np.arange(len(q)) * k + best
+    a, b, c, cp = a[row], b[row], c[row], cp[row]
+    v0, v1, v2 = b - a, c - a, cp - a
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    den = d00 * d11 - d01 * d01
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(den != 0, (d11 * d20 - d01 * d21) / den, 0.0)
+        w = np.where(den != 0, (d00 * d21 - d01 * d20) / den, 0.0)
+    bary = np.clip(np.stack([1 - v - w, v, w], axis=1), 0, 1)
+    bary /= np.maximum(bary.sum(axis=1, keepdims=True), 1e-12)
+    return cand[np.arange(len(q)), best], bary
+
+
+def hausdorff(
+    points_a: np.ndarray,
+    tris_a: np.ndarray,
+    points_b: np.ndarray,
+    tris_b: np.ndarray,
+    samples: int = 10000,
+    seed: int = 0,
+    method: str = "fast",
+    diagonal: float | None = None,
+) -> dict:
+    """Symmetric Hausdorff mean/max between surfaces A (reference) and B.
+
+    Returns ``{"mean", "max", "mean_rel", "max_rel", "diagonal"}``; ``*_rel`` are divided
+    by ``diagonal`` (default: A's bounding-box diagonal).  ``mean`` averages both
+    directions' sample distances; ``max`` is the larger one-sided max.
+    """
+    diag = float(diagonal) if diagonal else bbox_diagonal(np.asarray(points_a)[np.unique(np.asarray(tris_a, dtype=np.int64))] if len(tris_a) else points_a)
+    if method == "meshlab":
+        mean, mx = _hausdorff_meshlab(points_a, tris_a, points_b, tris_b, samples)
+    elif method == "fast":
+        if len(np.asarray(tris_b).reshape(-1, 3)) == 0 or len(np.asarray(tris_a).reshape(-1, 3)) == 0:
+            return {"mean": float("inf"), "max": float("inf"), "mean_rel": float("inf"), "max_rel": float("inf"), "diagonal": diag}
+        sa = sample_surface(points_a, tris_a, samples, seed)
+        sb = sample_surface(points_b, tris_b, samples, seed + 1)
+        dab = distance_to_surface(sa, points_b, tris_b)
+        dba = distance_to_surface(sb, points_a, tris_a)
+        mean = float((dab.sum() + dba.sum()) / (len(dab) + len(dba)))
+        mx = float(max(dab.max(), dba.max()))
+    else:
+        raise ValueError(f"hausdorff: unknown method {method!r} (use 'fast' or 'meshlab')")
+    return {"mean": mean, "max": mx, "mean_rel": mean / diag, "max_rel": mx / diag, "diagonal": diag}
+
+
+def _hausdorff_meshlab(pa, ta, pb, tb, samples):
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(pa, dtype=np.float64), np.asarray(ta, dtype=np.int32).reshape(-1, 3)))
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(pb, dtype=np.float64), np.asarray(tb, dtype=np.int32).reshape(-1, 3)))
+    kw = dict(samplevert=True, sampleedge=True, sampleface=True, samplenum=int(max(samples, 1000)))
+    r1 = ms.get_hausdorff_distance(sampledmesh=0, targetmesh=1, **kw)
+    r2 = ms.get_hausdorff_distance(sampledmesh=1, targetmesh=0, **kw)
+    n1, n2 = r1.get("n_samples", 1), r2.get("n_samples", 1)
+    mean = (r1["mean"] * n1 + r2["mean"] * n2) / max(n1 + n2, 1)
+    return float(mean), float(max(r1["max"], r2["max"]))

@@ -1,0 +1,328 @@
+"""decimate: attributes carried, skinned/morphed surfaces stay close when posed, options validated."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from pipeline.anim.skinning import posed_positions
+from pipeline.asset import Asset, Material, Mesh, Node, Primitive, Skin, SubMesh
+from pipeline.decimation import border_vertices, decimate_primitive, deformation_guide, weld_by_position
+from pipeline.geom_error import hausdorff
+from pipeline.ops import decimate as op
+from pipeline.ops.base import OpContext
+
+
+# ------------------------------------------------------------------------ builders
+def tube_asset(around: int = 32, along: int = 48) -> Asset:
+    """A skinned tube (3-joint chain along +Y) with a UV seam and one morph ``blink_L``."""
+    th = np.linspace(0, 2 * np.pi, around + 1)  # last column duplicates the first: UV seam
+    ys = np.linspace(0, 1.0, along + 1)
+    T, Y = np.meshgrid(th, ys)
+    r = 0.1 + 0.02 * np.sin(3 * Y * np.pi)
+    pos = np.stack([r * np.cos(T), Y, r * np.sin(T)], axis=-1).reshape(-1, 3)
+    pos[np.isclose(T.ravel(), 2 * np.pi)] = pos[np.isclose(T.ravel(), 0)]  # exact seam positions
+    uv = np.stack([T.ravel() / (2 * np.pi), 1 - Y.ravel()], axis=1)
+    nrm = np.stack([np.cos(T), np.zeros_like(T), np.sin(T)], axis=-1).reshape(-1, 3)
+    cols = around + 1
+    i = (np.arange(along)[:, None] * cols + np.arange(around)[None, :]).ravel()
+    a, b, c, d = i, i + 1, i + cols, i + cols + 1
+    tris = np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)]).astype(np.uint32)
+    y = pos[:, 1]
+    w1 = np.clip((y - 0.23) / 0.2, 0, 1)
+    w2 = np.clip((y - 0.56) / 0.2, 0, 1)
+    weights = np.stack([1 - w1, w1 - w2, w2, np.zeros_like(y)], axis=1)
+    joints = np.tile(np.array([0, 1, 2, 0], np.uint16), (len(pos), 1))
+    bump = np.exp(-(((y - 0.5) / 0.08) ** 2)) * np.clip(np.cos(T.ravel()), 0, None)
+    delta = np.zeros_like(pos)
+    delta[:, 0] = 0.04 * bump * np.cos(T.ravel())
+    delta[:, 2] = 0.04 * bump * np.sin(T.ravel())
+    prim = Primitive(
+        attributes={
+            "POSITION": pos.astype(np.float32),
+            "NORMAL": nrm.astype(np.float32),
+            "TEXCOORD_0": uv.astype(np.float32),
+            "JOINTS_0": joints,
+            "WEIGHTS_0": weights.astype(np.float32),
+        },
+        indices=tris.reshape(-1),
+        material=0,
+        targets=[{"POSITION": delta.astype(np.float32)}],
+    )
+    ast = Asset()
+    ast.materials = [Material(name="skin")]
+    ast.meshes = [Mesh("Tube", [prim], weights=[0.0], target_names=["blink_L"])]
+    ast.nodes = [
+        Node(name="Armature", children=[1, 4]),
+        Node(name="j0", children=[2]),
+        Node(name="j1", children=[3], translation=(0, 0.33, 0)),
+        Node(name="j2", translation=(0, 0.33, 0)),
+        Node(name="Tube", mesh=0, skin=0),
+    ]
+    ibm = np.tile(np.eye(4), (3, 1, 1))
+    ibm[1, 1, 3] = -0.33
+    ibm[2, 1, 3] = -0.66
+    ast.skins = [Skin(joints=[1, 2, 3], inverse_bind_matrices=ibm)]
+    ast.scenes = [{"nodes": [0]}]
+    return ast
+
+
+def rot(axis: str, deg: float) -> np.ndarray:
+    t = np.radians(deg)
+    c, s = np.cos(t), np.sin(t)
+    m = np.eye(4)
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
+    return m
+
+
+def bend_pose(asset: Asset, bends: dict[str, tuple[str, float]]) -> np.ndarray:
+    """World matrices with some joints' local matrices rotated (name prefix -> (axis, degrees))."""
+    local = {}
+    for i, n in enumerate(asset.nodes):
+        for prefix, (axis, deg) in bends.items():
+            if n.name and n.name.startswith(prefix):
+                local[i] = n.local_matrix() @ rot(axis, deg)
+    assert local, f"no joint matched {list(bends)}"
+    return asset.world_matrices(local)
+
+
+def decimated_copy(asset: Asset, sm: SubMesh, **kw):
+    out = copy.deepcopy(asset)
+    kw.setdefault("guide_positions", None)
+    new, info = decimate_primitive(asset.primitive(sm), **kw)
+    out.meshes[sm.mesh].primitives[sm.primitive] = new
+    return out, info
+
+
+def surface_error(a: Asset, b: Asset, sm: SubMesh, world=None, morphs=None, diag=None) -> dict:
+    pa = posed_positions(a, sm, world, morphs)
+    pb = posed_positions(b, sm, world, morphs)
+    return hausdorff(pa, a.primitive(sm).triangles(), pb, b.primitive(sm).triangles(), samples=6000, diagonal=diag)
+
+
+# ------------------------------------------------------------------------ synthetic
+def test_tube_attributes_carried_and_seam_not_cracked():
+    a = tube_asset()
+    sm = a.submeshes()[0]
+    prim = a.primitive(sm)
+    new, info = decimate_primitive(prim, ratio=0.5)
+    assert abs(info["triangles_after"] - prim.triangle_count // 2) <= prim.triangle_count * 0.02
+    assert set(new.attributes) == set(prim.attributes)
+    assert new.material == prim.material and len(new.targets) == 1
+    # every output vertex copies an input vertex's UV and normal exactly
+    uv_in = {tuple(r) for r in prim.attributes["TEXCOORD_0"]}
+    assert all(tuple(r) in uv_in for r in new.attributes["TEXCOORD_0"])
+    w = new.attributes["WEIGHTS_0"]
+    assert np.allclose(w.sum(axis=1), 1, atol=1e-5) and w.shape[1] == 4
+    # no crack: welding by position gives no more open-border vertices than the input
+    wp0, w0 = weld_by_position(prim.positions)
+    wp1, w1 = weld_by_position(new.positions)
+    b0 = border_vertices(w0[prim.triangles()], len(wp0)).sum()
+    b1 = border_vertices(w1[new.triangles()], len(wp1)).sum()
+    assert b1 <= b0
+    # the error is small and reported
+    assert 0 < info["hausdorff_max_rel"] < 0.02
+
+
+@pytest.mark.parametrize("backend,ratio,angle", [("fast", 0.5, 30.0), ("meshlab", 0.4, 50.0)])
+def test_posed_and_morphed_error_stays_at_rest_level(backend, ratio, angle):
+    a = tube_asset()
+    sm = a.submeshes()[0]
+    dec, _ = decimated_copy(a, sm, ratio=ratio, backend=backend)
+    rest = surface_error(a, dec, sm)
+    world = bend_pose(a, {"j1": ("z", angle), "j2": ("x", -angle)})
+    posed = surface_error(a, dec, sm, world, diag=rest["diagonal"])
+    # the pose really moves the surface (so the test can fail)
+    moved = np.abs(posed_positions(a, sm, world) - posed_positions(a, sm)).max()
+    assert moved > 0.15
+    assert posed["max_rel"] <= 1.5 * rest["max_rel"] + 1e-3, (rest, posed)
+    assert posed["mean_rel"] <= 1.5 * rest["mean_rel"] + 1e-4
+    blink = surface_error(a, dec, sm, morphs={"blink_L": 1.0}, diag=rest["diagonal"])
+    # the morph really moves the surface, and the decimated mesh follows it
+    assert np.abs(posed_positions(a, sm, None, {"blink_L": 1.0}) - posed_positions(a, sm)).max() > 0.03
+    assert blink["max_rel"] <= 1.5 * rest["max_rel"] + 1e-3
+    both = surface_error(a, dec, sm, world, {"blink_L": 1.0}, diag=rest["diagonal"])
+    assert both["max_rel"] <= 1.5 * rest["max_rel"] + 1e-3
+
+
+def test_lock_borders_keeps_open_border():
+    a = tube_asset()
+    prim = a.primitive(a.submeshes()[0])
+    wp, w = weld_by_position(prim.positions)
+    border = wp[border_vertices(w[prim.triangles()], len(wp))]
+    new, _ = decimate_primitive(prim, ratio=0.4, lock_borders=True)
+    kept = {tuple(p) for p in new.positions.astype(np.float64)}
+    assert all(tuple(p) in kept for p in border.astype(np.float32).astype(np.float64))
+    new2, _ = decimate_primitive(prim, ratio=0.4)
+    kept2 = {tuple(p) for p in new2.positions.astype(np.float64)}
+    assert not all(tuple(p) in kept2 for p in border.astype(np.float32).astype(np.float64))
+
+
+def test_lock_seams_keeps_seam_vertices():
+    a = tube_asset()
+    prim = a.primitive(a.submeshes()[0])
+    seam = prim.positions[np.isclose(prim.attributes["TEXCOORD_0"][:, 0], 0)]
+    new, info = decimate_primitive(prim, ratio=0.5, lock_seams=True)
+    kept = {tuple(p) for p in new.positions}
+    assert all(tuple(p) in kept for p in seam)
+    assert info["triangles_after"] < prim.triangle_count * 0.6
+
+
+def test_max_error_target_is_respected():
+    prim = tube_asset().primitive(tube_asset().submeshes()[0])
+    new, info = decimate_primitive(prim, max_error=0.004)
+    assert info["hausdorff_max_rel"] <= 0.004
+    assert info["triangles_after"] < prim.triangle_count
+    loose, info2 = decimate_primitive(prim, max_error=0.02)
+    assert info2["triangles_after"] <= info["triangles_after"]
+
+
+def test_meshlab_backend_carries_attributes():
+    a = tube_asset()
+    sm = a.submeshes()[0]
+    prim = a.primitive(sm)
+    new, info = decimate_primitive(prim, ratio=0.5, backend="meshlab")
+    assert info["backend"] == "meshlab"
+    assert abs(info["triangles_after"] - prim.triangle_count / 2) <= prim.triangle_count * 0.05
+    assert set(new.attributes) == set(prim.attributes) and len(new.targets) == 1
+    assert np.allclose(new.attributes["WEIGHTS_0"].sum(axis=1), 1, atol=1e-5)
+    dec = copy.deepcopy(a)
+    dec.meshes[0].primitives[0] = new
+    rest = surface_error(a, dec, sm)
+    world = bend_pose(a, {"j1": ("z", 50.0)})
+    assert surface_error(a, dec, sm, world, diag=rest["diagonal"])["max_rel"] <= 1.5 * rest["max_rel"] + 1e-3
+
+
+def test_options_need_exactly_one_target():
+    with pytest.raises(ValidationError, match="decimate: give exactly one"):
+        op.Options(op="decimate")
+    with pytest.raises(ValidationError, match="decimate: give exactly one"):
+        op.Options(op="decimate", ratio=0.5, triangles=100)
+    with pytest.raises(ValidationError):
+        op.Options(op="decimate", ratio=1.5)
+    assert op.Options(op="decimate", triangles=100).triangles == 100
+    for name, f in op.Options.model_fields.items():
+        assert f.description, name
+
+
+def test_instanced_mesh_decimated_once_and_metrics():
+    a = tube_asset()
+    a.nodes.append(Node(name="Tube2", mesh=0, skin=0, translation=(1, 0, 0)))
+    a.scenes[0]["nodes"].append(len(a.nodes) - 1)
+    targets = a.submeshes()
+    assert len(targets) == 2
+    before = a.primitive(targets[0]).triangle_count
+    m = op.run(a, targets, op.Options(op="decimate", ratio=0.5), OpContext())
+    assert len(m["meshes"]) == 1 and len(m["meshes"][0]["instances"]) == 2
+    row = m["meshes"][0]
+    assert row["triangles_before"] == before and row["triangles_after"] == a.primitive(targets[0]).triangle_count
+    assert row["triangles_after"] <= before * 0.52
+    assert 0 <= row["hausdorff_mean_rel"] <= row["hausdorff_max_rel"] < 0.05
+
+
+def test_lock_materials_keeps_shared_boundary():
+    a = tube_asset()
+    prim = a.meshes[0].primitives[0]
+    tris = prim.triangles()
+    y = prim.positions[tris].mean(axis=1)[:, 1]
+    lower, upper = prim.copy(), prim.copy()
+    lower.indices = tris[y < 0.5].reshape(-1)
+    upper.indices = tris[y >= 0.5].reshape(-1)
+    upper.material = 1
+    a.materials.append(Material(name="cloth"))
+    a.meshes[0].primitives = [lower, upper]
+    boundary = prim.positions[np.isclose(prim.positions[:, 1], 0.5)]
+    assert len(boundary) > 10
+    targets = a.submeshes()
+    op.run(a, targets[:1], op.Options(op="decimate", ratio=0.4, lock_materials=True), OpContext())
+    new = a.meshes[0].primitives[0]
+    used = new.positions[np.unique(new.triangles())]
+    kept = {tuple(p) for p in used}
+    assert all(tuple(p) in kept for p in boundary)
+    assert new.triangle_count < lower.triangle_count * 0.5
+
+
+# ------------------------------------------------------------------------ MakeHuman
+@pytest.fixture(scope="module")
+def makehuman(makehuman_path):
+    from pipeline.gltf_io import load
+
+    return load(makehuman_path)
+
+
+def test_makehuman_body_half_keeps_uvs_weights_materials(makehuman):
+    a = makehuman
+    sm = next(s for s in a.submeshes() if s.name == "Body")
+    prim = a.primitive(sm)
+    dec = copy.deepcopy(a)
+    targets = [s for s in dec.submeshes() if s.name == "Body"]
+    m = op.run(dec, targets, op.Options(op="decimate", ratio=0.5), OpContext())
+    new = dec.primitive(targets[0])
+    assert abs(new.triangle_count - prim.triangle_count / 2) <= 0.01 * prim.triangle_count
+    assert m["meshes"][0]["triangles_after"] == new.triangle_count
+    assert m["meshes"][0]["hausdorff_max_rel"] < 0.01
+    # UVs, normals, skin carried; material unchanged; materials list untouched
+    for k in ("TEXCOORD_0", "NORMAL", "JOINTS_0", "WEIGHTS_0"):
+        assert k in new.attributes and len(new.attributes[k]) == new.vertex_count
+    assert new.material == prim.material and len(dec.materials) == len(a.materials)
+    assert dec.materials[new.material].name == a.materials[prim.material].name
+    uv_in = np.unique(prim.attributes["TEXCOORD_0"], axis=0)
+    uv_out = np.unique(new.attributes["TEXCOORD_0"], axis=0)
+    assert len(np.unique(np.concatenate([uv_in, uv_out]), axis=0)) == len(uv_in)
+    w = new.attributes["WEIGHTS_0"]
+    assert np.allclose(w.sum(axis=1), 1, atol=1e-4)
+    assert set(np.unique(new.attributes["JOINTS_0"][w > 0])) <= set(np.unique(prim.attributes["JOINTS_0"]))
+    # posed with spine, neck and arms bent, the error stays at its rest level
+    rest = surface_error(a, dec, sm)
+    world = bend_pose(a, {"spine03": ("x", 15.0), "neck01": ("x", 20.0), "upperarm01": ("z", 30.0), "lowerarm01": ("x", 30.0)})
+    assert np.abs(posed_positions(a, sm, world) - posed_positions(a, sm)).max() > 0.05
+    posed = surface_error(a, dec, sm, world, diag=rest["diagonal"])
+    assert posed["max_rel"] <= 1.5 * rest["max_rel"] + 1e-3, (rest, posed)
+    assert posed["mean_rel"] <= 1.5 * rest["mean_rel"] + 1e-4, (rest, posed)
+    # and it survives a glTF round trip
+    import tempfile
+    from pathlib import Path
+
+    from pipeline.gltf_io import load, to_glb_bytes
+
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "o.glb"
+        p.write_bytes(to_glb_bytes(dec))
+        back = load(p)
+    bp = back.primitive(next(s for s in back.submeshes() if s.name == "Body"))
+    assert bp.triangle_count == new.triangle_count and "WEIGHTS_0" in bp.attributes
+
+
+def test_reference_head_blink_follows(reference_path):
+    from pipeline.gltf_io import load
+
+    a = load(reference_path)
+    heads = [s for s in a.submeshes() if s.name.split("#")[0].lower().startswith("head") and a.primitive(s).targets]
+    if not heads:
+        pytest.skip("reference avatar has no Head sub-mesh with morph targets")
+    sm = heads[0]
+    names = a.meshes[sm.mesh].target_names or []
+    if "blink_L" not in names:
+        pytest.skip("reference Head has no blink_L morph")
+    dec, _ = decimated_copy(a, sm, ratio=0.5)
+    rest = surface_error(a, dec, sm)
+    blink = surface_error(a, dec, sm, morphs={"blink_L": 1.0}, diag=rest["diagonal"])
+    assert blink["max_rel"] <= 1.5 * rest["max_rel"] + 1e-3, (rest, blink)
+
+
+
+def test_pose_aware_guide_runs_and_carries_attributes():
+    a = tube_asset()
+    sm = a.submeshes()[0]
+    g = deformation_guide(a, sm)
+    assert g.shape == a.primitive(sm).positions.shape
+    assert np.abs(g - a.primitive(sm).positions).max() > 0.05  # the stress pose bends the tube
+    m = op.run(a, a.submeshes(), op.Options(op="decimate", ratio=0.5, pose_aware=True), OpContext())
+    new = a.primitive(sm)
+    assert m["meshes"][0]["triangles_after"] == new.triangle_count < 0.55 * m["meshes"][0]["triangles_before"]
+    assert np.allclose(new.attributes["WEIGHTS_0"].sum(axis=1), 1, atol=1e-5)
+    assert m["meshes"][0]["hausdorff_max_rel"] < 0.02
