@@ -16,7 +16,6 @@ OP_MODULES = [
     "merge",
     "decimate",
     "fit_budget",
-    "cards",
 ]
 
 
