@@ -1,0 +1,108 @@
+"""Recipe [validation]: options, pose specs, before/after diffs with per-region thresholds."""
+
+from __future__ import annotations
+
+import copy
+import json
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from pipeline.errors import InputError
+from pipeline.validation import ValidationOptions, resolve_pose_spec, rig_timings, run_validation
+
+
+def _without(asset, prefix: str):
+    out = copy.deepcopy(asset)
+    hit = 0
+    for n in out.nodes:
+        if n.mesh is not None and (out.meshes[n.mesh].name or "").startswith(prefix):
+            n.mesh = None
+            hit += 1
+    assert hit, f"no mesh named {prefix}*"
+    return out
+
+
+def test_options_defaults_and_threshold_precedence():
+    o = ValidationOptions()
+    assert o.rig == "three_point_fill" and "face" in o.views and o.poses == ["rest"]
+    assert o.threshold.fail == 0.016 and o.threshold.failpercent == 1.0
+    o = ValidationOptions(
+        threshold={"failpercent": 2.0},
+        thresholds={"face": {"fail": 0.05}, "*.eyes": {"failpercent": 0.5}, "face.eyes": {"flip_max": 0.1}},
+    )
+    t = o.threshold_for("face", "eyes")
+    assert (t.fail, t.failpercent, t.flip_max) == (0.05, 0.5, 0.1)
+    t = o.threshold_for("upper_body", "eyes")
+    assert (t.fail, t.failpercent, t.flip_max) == (0.016, 0.5, 0.05)
+    t = o.threshold_for("upper_body", "image")
+    assert (t.fail, t.failpercent) == (0.016, 2.0)
+
+
+@pytest.mark.parametrize(
+    "data, word",
+    [({"views": ["selfie"]}, "unknown view"), ({"thresholds": {"face.nose": {}}}, "unknown region"), ({"colour": 1}, "Extra"),
+     ({"rig": "studio"}, "three_point_fill"), ({"threshold": {"failpercent": 200}}, "less than")],
+)
+def test_options_reject_bad_input(data, word):
+    with pytest.raises(ValidationError, match=word):
+        ValidationOptions(**data)
+
+
+def test_pose_specs(skinned_asset):
+    assert resolve_pose_spec(skinned_asset, "rest") == (None, None)
+    world, morphs = resolve_pose_spec(skinned_asset, "bulge=0.5")
+    assert world is None and morphs == {"bulge": 0.5}
+    with pytest.raises(InputError, match="'blink_L' not found; available: bulge"):
+        resolve_pose_spec(skinned_asset, "bulge=1,blink_L=1", source="r.toml")
+    assert resolve_pose_spec(skinned_asset, "blink_L=1", strict=False)[1] == {"blink_L": 1.0}
+    with pytest.raises(InputError, match="name=weight"):
+        resolve_pose_spec(skinned_asset, "bulge=lots")
+    with pytest.raises(InputError, match="NO_SUCH_SIGN"):
+        resolve_pose_spec(skinned_asset, "NO_SUCH_SIGN@0.5")
+
+
+def test_identical_output_passes_and_writes_images(skinned_asset, tmp_path):
+    opts = ValidationOptions(views=["full", "back"], size=48, supersample=1, poses=["rest", "bulge=1"], timing_frames=2)
+    rows = run_validation(skinned_asset, copy.deepcopy(skinned_asset), opts, tmp_path)
+    assert rows and all(r["passed"] and r["flip_mean"] == 0 for r in rows)
+    assert {r["pose"] for r in rows} == {"rest", "bulge=1"}
+    assert not any(r["view"] == "back" and r["region"] != "image" for r in rows), "no eye/mouth scores from behind"
+    for r in rows:
+        assert set(r) >= {"view", "pose", "region", "flip_mean", "psnr", "passed"}
+        for p in r["images"].values():
+            assert (tmp_path / p).is_file()
+    t = rig_timings(tmp_path)
+    assert {x["rig"] for x in t} == {"six_point", "three_point_fill"} and all(x["median_ms"] > 0 for x in t)
+    json.dumps(rows)  # rows go straight into report.json
+
+
+def test_a_lost_morph_fails_only_where_it_shows(skinned_asset, tmp_path):
+    out = copy.deepcopy(skinned_asset)
+    out.meshes[0].primitives[0].targets = []
+    out.meshes[0].target_names = []
+    out.meshes[0].weights = None
+    opts = ValidationOptions(views=["three_quarter"], size=48, supersample=1, poses=["rest", "bulge=1"], regions=["image"], time_rigs=False)
+    rows = {r["pose"]: r for r in run_validation(skinned_asset, out, opts, tmp_path)}
+    assert rows["rest"]["passed"] and not rows["bulge=1"]["passed"]
+    assert "bulge" in rows["bulge=1"]["warning"]
+
+
+def test_lashes_removed_fail_the_face_view_but_shoes_removed_pass(makehuman_path, tmp_path):
+    from pipeline.gltf_io import load
+
+    src = load(makehuman_path)
+    opts = ValidationOptions(views=["face"], size=128, supersample=1, time_rigs=False)
+    lashes = run_validation(src, _without(src, "Eyelashes"), opts, tmp_path / "lashes")
+    shoes = run_validation(src, _without(src, "Shoes"), opts, tmp_path / "shoes")
+    by = {r["region"]: r for r in lashes}
+    assert not by["eyes"]["passed"], by["eyes"]
+    assert by["eyes"]["flip_mean"] > 0.05
+    assert by["mouth"]["passed"]
+    assert all(r["passed"] for r in shoes) and all(r["flip_mean"] == 0 for r in shoes)
+    diff = tmp_path / "lashes" / by["eyes"]["images"]["diff"]
+    from pipeline.images import read_rgba
+
+    heat = read_rgba(diff)
+    assert heat.shape[:2] == (128, 128) and np.asarray(heat)[..., :3].max() > 0.5
