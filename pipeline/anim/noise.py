@@ -1,0 +1,131 @@
+"""Seeded Perlin noise on held postures (§3.6).
+
+A body never comes fully to rest, so every major joint gets a small, smooth
+random rotation.  Following the paper's three guidelines: the amplitude falls
+and the frequency rises towards distal joints, and joints that are not under
+purposeful control (the weak arm in a one-handed sign) get a larger amplitude.
+Values are tuned to sit just above the threshold of visibility.
+
+Default amplitudes (degrees, per axis, the noise's peak) and frequencies (Hz):
+
+============  =====  =====     ============  =====  =====
+joint         amp    freq      joint         amp    freq
+============  =====  =====     ============  =====  =====
+hips          0.4    0.15      shoulder      0.6    0.30
+spine         0.5    0.20      upperArm      0.6    0.35
+chest         0.4    0.22      lowerArm      0.5    0.45
+upperChest    0.4    0.25      hand          0.4    0.60
+neck          0.5    0.30      fingers       0.3    0.80
+head          0.5    0.35      eyes          0.0    -
+============  =====  =====     ============  =====  =====
+
+``idle_gain`` (default 2.5) multiplies the arm, hand and finger amplitudes of a
+side the clip marks as not under control.  Noise is 1-D gradient (Perlin) noise
+per joint axis with a seeded permutation and per-channel phase, so a seed gives
+the same motion on every run and machine.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.anim.quat import q_from_rotvec, qconj, qmul
+
+DEFAULT_AMP_DEG = {"hips": 0.4, "spine": 0.5, "chest": 0.4, "upperChest": 0.4, "neck": 0.5, "head": 0.5,
+                   "Shoulder": 0.6, "UpperArm": 0.6, "LowerArm": 0.5, "Hand": 0.4, "finger": 0.3}
+DEFAULT_FREQ_HZ = {"hips": 0.15, "spine": 0.20, "chest": 0.22, "upperChest": 0.25, "neck": 0.30, "head": 0.35,
+                   "Shoulder": 0.30, "UpperArm": 0.35, "LowerArm": 0.45, "Hand": 0.60, "finger": 0.80}
+FINGER_WORDS = ("Thumb", "Index", "Middle", "Ring", "Little")
+
+
+class NoiseConfig(BaseModel):
+    """Held-posture noise settings."""
+
+    model_config = ConfigDict(extra="forbid")
+    enabled: bool = Field(True, description="add noise at all (default on; the paper's control clips had it too)")
+    seed: int = Field(7, description="noise seed (default 7)")
+    gain: float = Field(1.0, ge=0, description="global amplitude multiplier (default 1)")
+    idle_gain: float = Field(2.5, ge=0, description="amplitude multiplier for a side not under purposeful control (default 2.5)")
+    amplitude_deg: dict[str, float] = Field(default_factory=lambda: dict(DEFAULT_AMP_DEG),
+                                            description="peak amplitude per joint class, degrees (see module docs)")
+    frequency_hz: dict[str, float] = Field(default_factory=lambda: dict(DEFAULT_FREQ_HZ),
+                                           description="frequency per joint class, Hz (see module docs)")
+
+
+def joint_class(role: str) -> str | None:
+    if any(f in role for f in FINGER_WORDS):
+        return "finger"
+    if role in ("hips", "spine", "chest", "upperChest", "neck", "head"):
+        return role
+    for k in ("Shoulder", "UpperArm", "LowerArm", "Hand"):
+        if role.endswith(k) and "Twist" not in role:
+            return k
+    return None
+
+
+class Perlin1D:
+    """Vectorised 1-D gradient noise with a seeded permutation; output in about [-1, 1]."""
+
+    def __init__(self, seed: int):
+        rng = np.random.default_rng(seed)
+        perm = rng.permutation(256)
+        self.perm = np.concatenate([perm, perm]).astype(np.int64)
+        self.grad = rng.uniform(-1.0, 1.0, 256)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        i0 = np.floor(x)
+        f = x - i0
+        i = i0.astype(np.int64) & 255
+        g0 = self.grad[self.perm[i]]
+        g1 = self.grad[self.perm[i + 1]]
+        u = f * f * f * (f * (f * 6.0 - 15.0) + 10.0)
+        n0 = g0 * f
+        n1 = g1 * (f - 1.0)
+        return 2.0 * (n0 + u * (n1 - n0))
+
+
+class NoiseField:
+    """Noise rotations for a fixed set of joints.
+
+    Parameters
+    ----------
+    sk : Skeleton
+    nodes, roles : lists
+        The driven joints (node indices and their humanoid roles).
+    cfg : NoiseConfig
+    idle_sides : set of "left"/"right"
+        Sides not under purposeful control (amplitude times ``idle_gain``).
+    """
+
+    def __init__(self, sk, nodes: list[int], roles: list[str], cfg: NoiseConfig, idle_sides=()):
+        self.cfg = cfg
+        amp = np.zeros(len(nodes))
+        freq = np.ones(len(nodes))
+        for k, r in enumerate(roles):
+            c = joint_class(r)
+            if c is None or not cfg.enabled:
+                continue
+            a = cfg.amplitude_deg.get(c, 0.0) * cfg.gain
+            if any(r.startswith(s) for s in idle_sides) and c in ("UpperArm", "LowerArm", "Hand", "finger"):
+                a *= cfg.idle_gain
+            amp[k] = np.radians(a)
+            freq[k] = cfg.frequency_hz.get(c, 0.3)
+        self.amp_deg = np.degrees(amp)
+        self.amp = np.repeat(amp, 3).reshape(-1, 3)
+        self.freq = np.repeat(freq, 3).reshape(-1, 3)
+        rng = np.random.default_rng(cfg.seed + 1)
+        self.phase = rng.uniform(0, 256, size=(len(nodes), 3))
+        self.noise = Perlin1D(cfg.seed)
+        self.P = np.array([sk.torso_frame_q(n) for n in nodes]) if nodes else np.zeros((0, 4))
+        self.Pc = qconj(self.P)
+        self.active = bool(amp.any())
+
+    def rotvec(self, t: float) -> np.ndarray:
+        """Noise rotation vectors, torso axes, radians, ``(J, 3)``."""
+        return self.amp * self.noise(t * self.freq + self.phase)
+
+    def quats(self, t: float) -> np.ndarray:
+        """Noise as local deltas ``(J, 4)`` (torso-axis rotations moved into each joint)."""
+        q = q_from_rotvec(self.rotvec(t))
+        return qmul(qmul(self.P, q), self.Pc)

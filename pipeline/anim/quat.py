@@ -1,0 +1,225 @@
+"""Quaternion and rotation helpers, glTF order ``(x, y, z, w)``.
+
+Two flavours live here on purpose.  The vectorised numpy functions (``qmul``,
+``qrot``, ...) work on ``(..., 4)`` arrays and are used where many joints are
+handled at once (key solving, interpolation of the whole skeleton).  The ``p*``
+functions work on plain Python tuples: for a single 3-vector or quaternion a
+numpy call costs about a microsecond of dispatch, while the arithmetic itself
+is a few dozen flops, so the per-frame IK and spine code uses plain floats
+(see ``bench/anim.py`` for the measured difference).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+# ------------------------------------------------------------------ numpy, vectorised
+
+
+def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a * b`` (apply ``b`` first, then ``a``)."""
+    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
+    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
+
+
+def qconj(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def qnormalize(q: np.ndarray) -> np.ndarray:
+    q = np.asarray(q, dtype=np.float64)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    return q / np.where(n > 0, n, 1.0)
+
+
+def qrot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` (..., 3) by unit quaternions ``q`` (..., 4)."""
+    q = np.asarray(q, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    u = q[..., :3]
+    w = q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def q_axis_angle(axis, angle) -> np.ndarray:
+    """Quaternion of a rotation by ``angle`` radians about ``axis`` (normalised here)."""
+    axis = np.asarray(axis, dtype=np.float64)
+    angle = np.asarray(angle, dtype=np.float64)
+    n = np.linalg.norm(axis, axis=-1, keepdims=True)
+    axis = axis / np.where(n > 0, n, 1.0)
+    h = 0.5 * angle[..., None]
+    return np.concatenate([axis * np.sin(h), np.cos(h)], axis=-1)
+
+
+def q_from_rotvec(r: np.ndarray) -> np.ndarray:
+    """Quaternions from rotation vectors (axis * angle), safe at zero."""
+    r = np.asarray(r, dtype=np.float64)
+    ang = np.linalg.norm(r, axis=-1, keepdims=True)
+    h = 0.5 * ang
+    # sin(h)/ang with its limit 1/2 at ang -> 0
+    s = np.where(ang > 1e-12, np.sin(h) / np.where(ang > 1e-12, ang, 1.0), 0.5 - ang * ang / 48.0)
+    return np.concatenate([r * s, np.cos(h)], axis=-1)
+
+
+def q_to_matrix(q: np.ndarray) -> np.ndarray:
+    q = qnormalize(q)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    m = np.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+        ],
+        axis=-1,
+    )
+    return m.reshape(q.shape[:-1] + (3, 3))
+
+
+def q_from_matrix(m: np.ndarray) -> np.ndarray:
+    """Unit quaternion of a 3x3 rotation matrix (Shepperd's method, one matrix)."""
+    m = np.asarray(m, dtype=np.float64)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    q = np.array(q)
+    q /= np.linalg.norm(q)
+    return q if q[3] >= 0 else -q
+
+
+def q_between(u, v) -> np.ndarray:
+    """Shortest-arc rotation taking direction ``u`` to direction ``v``."""
+    u = np.asarray(u, dtype=np.float64)
+    v = np.asarray(v, dtype=np.float64)
+    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    if nu < 1e-15 or nv < 1e-15:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    u, v = u / nu, v / nv
+    d = float(np.dot(u, v))
+    if d < -1 + 1e-12:  # opposite: any perpendicular axis
+        a = np.cross(u, [1.0, 0.0, 0.0])
+        if np.linalg.norm(a) < 1e-6:
+            a = np.cross(u, [0.0, 1.0, 0.0])
+        return q_axis_angle(a, math.pi)
+    q = np.concatenate([np.cross(u, v), [1.0 + d]])
+    return q / np.linalg.norm(q)
+
+
+def q_slerp(a: np.ndarray, b: np.ndarray, t) -> np.ndarray:
+    """Spherical interpolation, vectorised over leading axes, shortest path."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    d = np.sum(a * b, axis=-1, keepdims=True)
+    b = np.where(d < 0, -b, b)
+    d = np.abs(d)
+    theta = np.arccos(np.clip(d, -1.0, 1.0))
+    s = np.sin(theta)
+    small = s < 1e-6
+    s_safe = np.where(small, 1.0, s)
+    wa = np.where(small, 1 - t, np.sin((1 - t) * theta) / s_safe)
+    wb = np.where(small, t, np.sin(t * theta) / s_safe)
+    return qnormalize(wa * a + wb * b)
+
+
+def euler_xyz_from_matrix(m: np.ndarray) -> tuple[float, float, float]:
+    """Angles ``(a, b, c)`` with ``m = Rx(a) @ Ry(b) @ Rz(c)`` (Shoemake's extraction)."""
+    sb = max(-1.0, min(1.0, float(m[0, 2])))
+    b = math.asin(sb)
+    if abs(sb) < 1 - 1e-9:
+        a = math.atan2(-m[1, 2], m[2, 2])
+        c = math.atan2(-m[0, 1], m[0, 0])
+    else:  # gimbal lock: put everything in a
+        a = math.atan2(m[2, 1], m[1, 1])
+        c = 0.0
+    return a, b, c
+
+
+# ------------------------------------------------------------------ plain floats
+
+
+def pmul(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+        aw * bw - ax * bx - ay * by - az * bz,
+    )
+
+
+def pconj(q):
+    return (-q[0], -q[1], -q[2], q[3])
+
+
+def prot(q, v):
+    """Rotate 3-tuple ``v`` by unit quaternion ``q`` (tuples, no numpy)."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (
+        vx + w * tx + y * tz - z * ty,
+        vy + w * ty + z * tx - x * tz,
+        vz + w * tz + x * ty - y * tx,
+    )
+
+
+def paxis(axis, angle):
+    """Quaternion about a *unit* axis tuple."""
+    h = 0.5 * angle
+    s = math.sin(h)
+    return (axis[0] * s, axis[1] * s, axis[2] * s, math.cos(h))
+
+
+def protvec(rx, ry, rz):
+    """Quaternion of a rotation vector, safe at zero."""
+    ang = math.sqrt(rx * rx + ry * ry + rz * rz)
+    if ang < 1e-12:
+        return (0.5 * rx, 0.5 * ry, 0.5 * rz, 1.0)
+    s = math.sin(0.5 * ang) / ang
+    return (rx * s, ry * s, rz * s, math.cos(0.5 * ang))
+
+
+def pbetween(u, v):
+    """Shortest-arc quaternion from direction ``u`` to ``v`` (tuples; unnormalised inputs ok)."""
+    ux, uy, uz = u
+    vx, vy, vz = v
+    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+    nv = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if nu < 1e-15 or nv < 1e-15:
+        return (0.0, 0.0, 0.0, 1.0)
+    d = (ux * vx + uy * vy + uz * vz) / (nu * nv)
+    if d < -1 + 1e-12:
+        q = q_between(np.array(u), np.array(v))
+        return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+    cx = (uy * vz - uz * vy) / (nu * nv)
+    cy = (uz * vx - ux * vz) / (nu * nv)
+    cz = (ux * vy - uy * vx) / (nu * nv)
+    w = 1.0 + d
+    n = math.sqrt(cx * cx + cy * cy + cz * cz + w * w)
+    return (cx / n, cy / n, cz / n, w / n)

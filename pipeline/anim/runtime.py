@@ -1,0 +1,420 @@
+"""The animation runtime: solve a clip's keys, then play it back frame by frame.
+
+Per key (once): resolve the hand targets from body landmarks, run the spine and
+shoulder extension (§3.1-3.3) on them, compose the animator's spine and head
+keys, solve both arms with the analytic IK from the moved shoulders, set the
+handshapes.  Per frame (O(1)): every driven joint is evaluated on its own
+staggered clock (§3.5) in joint space between the solved key poses (eased, with
+the handshape lead), and seeded Perlin noise is added (§3.6).
+
+``interpolation="ik"`` instead interpolates the hand *targets* in Cartesian space
+and re-solves spine and IK every frame (the marionette behaviour of §2.1.4, kept
+for control renders and as the per-frame cost benchmark); ``"linear"`` is
+joint-space interpolation without easing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from pipeline.anim import quat as Q
+from pipeline.anim.clip import DIRECTIONS, Clip, HandKey, Key
+from pipeline.anim.handshape import HandRig
+from pipeline.anim.ik import ArmIK, _q_from_frames, chain_world
+from pipeline.anim.interp import PoseTrack, ease
+from pipeline.anim.noise import NoiseConfig, NoiseField
+from pipeline.anim.skeleton import FINGERS, SEGMENTS, SIDES, Skeleton
+from pipeline.anim.spine import SpineConfig, SpineSolver, euler_xyz_quat
+from pipeline.anim.timing import StaggerConfig, joint_offsets, role_group
+
+D2R = math.pi / 180.0
+
+
+class AnimOptions(BaseModel):
+    """Everything that changes how a clip is played (defaults = the paper's treatment)."""
+
+    model_config = ConfigDict(extra="forbid")
+    spine: bool = Field(True, description="automatic spine and shoulder extension (default on)")
+    spine_config: SpineConfig = Field(default_factory=SpineConfig)
+    noise: NoiseConfig = Field(default_factory=NoiseConfig)
+    stagger: StaggerConfig = Field(default_factory=StaggerConfig)
+    interpolation: Literal["ease", "cubic", "linear", "ik"] = Field("ease", description="joint-space eased (default), cubic, linear, or per-frame IK")
+    handshape_lead: float = Field(0.35, ge=0, lt=1, description="fraction of a transition by which the handshape finishes before the arm (default 0.35)")
+    anticipation: float = Field(0.0, ge=0, le=0.5, description="anticipation on every transition unless the key sets one (default 0 = off)")
+    follow_through: float = Field(0.0, ge=0, le=0.5, description="follow-through on every transition unless the key sets one (default 0 = off)")
+    swivel_deg: float = Field(20.0, description="default elbow swivel, degrees, positive out (default 20)")
+    soft: float = Field(0.02, ge=0, lt=0.5, description="IK soft zone, fraction of arm length (default 0.02)")
+
+    @classmethod
+    def control(cls) -> AnimOptions:
+        """The paper's control condition: no automatic spine, no stagger (noise stays, as in §5.1)."""
+        return cls(spine=False, stagger=StaggerConfig(enabled=False))
+
+
+def driven_roles(sk: Skeleton) -> list[str]:
+    roles = ["hips", "spine", "chest", "upperChest", "neck", "head", "leftEye", "rightEye"]
+    for s in SIDES:
+        roles += [f"{s}Shoulder", f"{s}UpperArm", f"{s}LowerArm", f"{s}Hand"]
+        roles += [f"{s}{f}{g}" for f in FINGERS for g in SEGMENTS]
+    return [r for r in roles if r in sk.roles]
+
+
+def _dir(v) -> np.ndarray:
+    if isinstance(v, str):
+        v = DIRECTIONS[v]
+    v = np.asarray(v, dtype=np.float64)
+    return v / (np.linalg.norm(v) or 1.0)
+
+
+@dataclass
+class KeyPose:
+    deltas: dict  # node -> quat
+    targets: dict  # side -> world effector target
+    wrist_targets: dict  # side -> world wrist target used by the IK
+    hand_rot: dict  # side -> world hand rotation or None
+    error: dict  # side -> |effector - target|
+    reached: dict
+    morphs: dict = field(default_factory=dict)
+
+
+class FrameSolver:
+    """Spine extension + clavicles + two-arm IK for one set of targets, plain floats.
+
+    Chain FK from the hips to each upper arm is precomputed as tuples so one
+    frame is a few hundred flops; this is the O(1) per-frame path.
+    """
+
+    def __init__(self, sk: Skeleton, opts: AnimOptions):
+        self.sk = sk
+        self.spine = SpineSolver(sk, opts.spine_config)
+        self.arms = {s: ArmIK(sk, s, swivel_deg=opts.swivel_deg, soft=opts.soft) for s in SIDES}
+        self.use_spine = opts.spine
+        # chains root -> ... -> upper arm's parent, starting below a constant prefix
+        hips = sk.roles["hips"]
+        pre = int(sk.parents[hips])
+        self.base_pos, self.base_rot = chain_world(sk, {}, pre) if pre >= 0 else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        world_scale = np.linalg.norm(sk.rest_world[:, :3, :3], axis=1).mean(axis=1)
+        self.chains = {}
+        for s, arm in self.arms.items():
+            chain = []
+            i = arm.upper
+            while i >= 0 and i != pre:
+                chain.append(i)
+                i = int(sk.parents[i])
+            chain.reverse()
+            steps = []
+            for n in chain:
+                par = int(sk.parents[n])
+                ps = world_scale[par] if par >= 0 else 1.0
+                steps.append((n, tuple(float(v) * ps for v in sk.rest_t[n]), tuple(float(v) for v in sk.rest_q[n])))
+            self.chains[s] = steps
+
+    def shoulder(self, side: str, deltas: dict):
+        """World position of the upper-arm joint and world rotation of its parent."""
+        pos, rot = self.base_pos, self.base_rot
+        prot, pmul = Q.prot, Q.pmul
+        steps = self.chains[side]
+        parent_rot = rot
+        for n, t, q in steps:
+            off = prot(rot, t)
+            pos = (pos[0] + off[0], pos[1] + off[1], pos[2] + off[2])
+            parent_rot = rot
+            d = deltas.get(n)
+            rot = pmul(rot, pmul(q, d) if d is not None else q)
+        return pos, parent_rot
+
+    def solve(self, A: dict, anim: dict, hand_rot: dict | None = None, swivel: dict | None = None,
+              spine_targets: dict | None = None, shoulder_targets: dict | None = None) -> tuple[dict, dict]:
+        """Deltas for spine, clavicles and arms.
+
+        ``A`` maps side -> world wrist target; ``anim`` holds the animator's own
+        deltas (spine/head keys) that the extension composes with.  The spine and
+        shoulders may look at other (staggered) targets than the arms.
+        """
+        out = dict(anim)
+        if self.use_spine:
+            st = spine_targets or A
+            ext = self.spine.deltas(st["right"], st["left"])
+            if shoulder_targets is not None and shoulder_targets is not st:
+                ext_sh = self.spine.deltas(shoulder_targets["right"], shoulder_targets["left"])
+                for s in SIDES:
+                    n = self.spine.clav[s]
+                    if n is not None:
+                        ext[n] = ext_sh[n]
+            for n, q in ext.items():
+                a = out.get(n)
+                out[n] = Q.pmul(a, q) if a is not None else q
+        sols = {}
+        for s in SIDES:
+            arm = self.arms[s]
+            S, P = self.shoulder(s, out)
+            sol = arm.solve(S, P, A[s], swivel=None if not swivel or swivel.get(s) is None else swivel[s],
+                            hand_rot=None if not hand_rot else hand_rot.get(s))
+            out[arm.upper] = sol.upper
+            out[arm.lower] = sol.lower
+            if sol.hand is not None:
+                out[arm.hand] = sol.hand
+            sols[s] = sol
+        return out, sols
+
+
+class Animator:
+    """A clip bound to a skeleton: solved keys and per-frame evaluation."""
+
+    def __init__(self, sk: Skeleton, clip: Clip, opts: AnimOptions | None = None):
+        self.sk = sk
+        self.clip = clip
+        self.opts = opts or AnimOptions()
+        self.roles = driven_roles(sk)
+        self.nodes = [sk.roles[r] for r in self.roles]
+        self.col = {n: k for k, n in enumerate(self.nodes)}
+        self.solver = FrameSolver(sk, self.opts)
+        self.hands = {s: HandRig(sk, s) for s in SIDES}
+        self.offsets = joint_offsets(self.roles, self.opts.stagger)
+        self.groups = [role_group(r) for r in self.roles]
+        self.noise = NoiseField(sk, self.nodes, self.roles, self.opts.noise, clip.idle_sides())
+        self.keys = self._solve_keys()
+        K, J = len(self.keys), len(self.nodes)
+        poses = np.tile([0.0, 0.0, 0.0, 1.0], (K, J, 1))
+        for k, kp in enumerate(self.keys):
+            for n, q in kp.deltas.items():
+                if n in self.col:
+                    poses[k, self.col[n]] = q
+        rate = np.array([1.0 - self.opts.handshape_lead if g == "fingers" else 1.0 for g in self.groups])
+        antic = [k.anticipate or self.opts.anticipation for k in clip.keys]
+        follow = [k.follow or self.opts.follow_through for k in clip.keys]
+        kind = "ease" if self.opts.interpolation == "ik" else self.opts.interpolation
+        times = [k.t for k in clip.keys]
+        holds = [k.hold for k in clip.keys]
+        self.track = PoseTrack(times, holds, poses, kind, rate, antic, follow)
+        self.anim_track = None
+        if self.opts.interpolation == "ik":
+            self._init_ik_mode(times, holds, kind, rate)
+        self.morph_names = sorted({m for k in clip.keys for m in (k.morphs or {})})
+        self.morph_values = np.zeros((K, len(self.morph_names)))
+        last = np.zeros(len(self.morph_names))
+        for k, key in enumerate(clip.keys):
+            for m, v in (key.morphs or {}).items():
+                last[self.morph_names.index(m)] = v
+            self.morph_values[k] = last
+
+    # ------------------------------------------------------------ key solving
+    def _target(self, hk: HandKey) -> np.ndarray:
+        try:
+            return self.sk.landmark_world(hk.at, hk.offset)
+        except KeyError:
+            raise ValueError(f"unknown landmark {hk.at!r}; known: {', '.join(self.sk.landmarks)}") from None
+
+    def _hand_rot(self, side: str, hk: HandKey):
+        if hk.fingers is None and hk.palm is None:
+            return None
+        hr = self.hands[side]
+        hand = self.sk.roles[f"{side}Hand"]
+        d_rest, n_rest = hr.d, hr.n
+        fingers = self.sk.from_torso(_dir(hk.fingers)) if hk.fingers is not None else None
+        palm = self.sk.from_torso(_dir(hk.palm)) if hk.palm is not None else None
+        if fingers is None:  # palm only: keep the fingers as close to rest-carried as possible
+            fingers = np.cross(palm, np.cross(d_rest, palm))
+            if np.linalg.norm(fingers) < 1e-6:
+                fingers = self.sk.torso[:, 2]
+        if palm is None:
+            palm = n_rest - np.dot(n_rest, fingers) * fingers
+        fingers = fingers / np.linalg.norm(fingers)
+        palm = palm - np.dot(palm, fingers) * fingers
+        if np.linalg.norm(palm) < 1e-6:
+            palm = np.cross(fingers, self.sk.torso[:, 0])
+        palm = palm / np.linalg.norm(palm)
+        q = _q_from_frames(tuple(d_rest), tuple(n_rest), tuple(fingers), tuple(palm))
+        return Q.pmul(q, tuple(float(v) for v in self.sk.world_q[hand]))
+
+    def _effector_node_offset(self, side: str, eff: str):
+        r = self.sk.roles
+        if eff == "wrist":
+            return []
+        if eff == "palm":
+            return [r.get(f"{side}MiddleProximal"), r[f"{side}Hand"]]
+        name = {"index_tip": "Index", "middle_tip": "Middle", "thumb_tip": "Thumb"}[eff]
+        return [r.get(f"{side}{name}Distal"), r.get(f"{side}{name}Intermediate")]
+
+    def _effector_pos(self, side: str, eff: str, deltas: dict) -> np.ndarray:
+        hand = self.sk.roles[f"{side}Hand"]
+        nodes = self._effector_node_offset(side, eff)
+        if not nodes or nodes[0] is None:
+            return self.sk.fk_positions(deltas, [hand])[0]
+        p = self.sk.fk_positions(deltas, [n for n in nodes if n is not None])
+        if eff == "palm":
+            return 0.5 * (p[0] + p[1])
+        # fingertip: extend the distal bone by its own length (joints sit at bone roots)
+        return p[0] + (p[0] - p[1]) * 0.9
+
+    def _solve_keys(self) -> list[KeyPose]:
+        out: list[KeyPose] = []
+        prev: dict[str, HandKey] = {}
+        shape = {s: None for s in SIDES}
+        for key in self.clip.keys:
+            hks = {}
+            for s in SIDES:
+                hk = getattr(key, s) or prev.get(s) or HandKey(at="space", offset=(0.17 if s == "right" else -0.17, 0.04, -0.2), shape="relaxed")
+                prev[s] = hk
+                hks[s] = hk
+                if hk.shape is not None:
+                    shape[s] = hk.shape
+            anim = self._anim_deltas(key)
+            targets = {s: self._target(hks[s]) for s in SIDES}
+            hand_rot = {s: self._hand_rot(s, hks[s]) for s in SIDES}
+            fingers = {}
+            for s in SIDES:
+                fingers.update(self.hands[s].deltas(shape[s]))
+            swivel = {s: None if hks[s].swivel is None else hks[s].swivel * D2R for s in SIDES}
+            wrist_t = {s: targets[s].copy() for s in SIDES}
+            deltas: dict = {}
+            err = {}
+            sols = {}
+            for _it in range(8):
+                A = {s: tuple(float(v) for v in wrist_t[s]) for s in SIDES}
+                # the extension looks at where the hands go (the articulator targets)
+                spine_t = {s: tuple(float(v) for v in targets[s]) for s in SIDES}
+                deltas, sols = self.solver.solve(A, anim, hand_rot, swivel, spine_targets=spine_t)
+                deltas.update(fingers)
+                deltas = {n: np.asarray(q, dtype=np.float64) for n, q in deltas.items()}
+                done = True
+                for s in SIDES:
+                    eff = self._effector_pos(s, hks[s].effector, deltas)
+                    resid = targets[s] - eff
+                    err[s] = float(np.linalg.norm(resid))
+                    if err[s] > 1e-7 and hks[s].effector != "wrist":
+                        wrist_t[s] = wrist_t[s] + resid
+                        done = False
+                if done:
+                    break
+            out.append(KeyPose(deltas, targets, {s: np.asarray(sols[s].wrist) for s in SIDES}, hand_rot, err,
+                               {s: bool(sols[s].reached) for s in SIDES}, dict(key.morphs or {})))
+        return out
+
+    def _anim_deltas(self, key: Key) -> dict:
+        """The animator's own spine, head and gaze keys as local deltas (tuples)."""
+        sk = self.sk
+        out = {}
+        if key.spine:
+            chain = sk.spine_chain()
+            n = len(chain)
+            f, la, tw = (key.spine.get(k, 0.0) * D2R for k in ("flex", "lateral", "twist"))
+            for node in chain:  # the animator's spine key is spread evenly
+                q = euler_xyz_quat(-f / n, la / n, tw / n)  # flex > 0 = bend forward for authors
+                out[node] = tuple(float(v) for v in sk.torso_delta(node, np.array(q)))
+        if key.head:
+            nod, tilt, turn = (key.head.get(k, 0.0) * D2R for k in ("nod", "tilt", "turn"))
+            parts = [(r, w) for r, w in (("neck", 0.4), ("head", 0.6)) if sk.has(r)]
+            tot = sum(w for _, w in parts) or 1.0
+            for r, w in parts:
+                w /= tot
+                q = euler_xyz_quat(-nod * w, tilt * w, turn * w)
+                out[sk.roles[r]] = tuple(float(v) for v in sk.torso_delta(sk.roles[r], np.array(q)))
+        if key.eyes:
+            up, right = (key.eyes.get(k, 0.0) * D2R for k in ("up", "right"))
+            for s in SIDES:
+                if sk.has(f"{s}Eye"):
+                    node = sk.roles[f"{s}Eye"]
+                    q = euler_xyz_quat(up, 0.0, -right)
+                    out[node] = tuple(float(v) for v in sk.torso_delta(node, np.array(q)))
+        return out
+
+    # ------------------------------------------------------------ per-frame IK mode
+    def _init_ik_mode(self, times, holds, kind, rate):
+        K, J = len(self.keys), len(self.nodes)
+        anim = np.tile([0.0, 0.0, 0.0, 1.0], (K, J, 1))
+        for k, key in enumerate(self.clip.keys):
+            d = self._anim_deltas(key)
+            for s in SIDES:
+                d.update({n: tuple(q) for n, q in self.hands[s].deltas(None).items()})
+            for n, q in d.items():
+                if n in self.col:
+                    anim[k, self.col[n]] = q
+            for n in self.nodes:  # fingers from the solved poses (handshapes)
+                g = self.groups[self.col[n]]
+                if g == "fingers":
+                    anim[k, self.col[n]] = self.keys[k].deltas.get(n, (0, 0, 0, 1))
+        self.anim_track = PoseTrack(times, holds, anim, kind, rate)
+        self.target_values = np.array([[kp.wrist_targets[s] for s in SIDES] for kp in self.keys])  # (K, 2, 3)
+        hr = []
+        for kp in self.keys:
+            row = []
+            for s in SIDES:
+                row.append(kp.hand_rot[s] if kp.hand_rot[s] is not None else (np.nan,) * 4)
+            hr.append(row)
+        self.hand_rot_values = np.array(hr, dtype=np.float64)
+
+    def _targets_at(self, t: float) -> dict:
+        v = self.track.eval_values(self.target_values, t)
+        return {s: (float(v[i, 0]), float(v[i, 1]), float(v[i, 2])) for i, s in enumerate(SIDES)}
+
+    def pose_ik(self, t: float) -> np.ndarray:
+        """Per-frame IK: Cartesian target interpolation, spine + IK solved every frame."""
+        fps = self.opts.stagger.reference_fps
+        st = self.opts.stagger
+        arm_t = t + (st.arm / fps if st.enabled else 0.0)
+        A = self._targets_at(arm_t)
+        spine_A = self._targets_at(t + st.spine_middle / fps) if st.enabled else A
+        sh_A = self._targets_at(t + st.shoulder / fps) if st.enabled else A
+        base = self.anim_track.eval(t + self.offsets)
+        anim = {}
+        for k, n in enumerate(self.nodes):
+            g = self.groups[k]
+            if g in ("head", "neck", "eyes", "spine_lower", "spine_middle", "spine_upper", "hips"):
+                anim[n] = (base[k, 0], base[k, 1], base[k, 2], base[k, 3])
+        hr_v = self.track.eval_values(self.hand_rot_values, arm_t)
+        hand_rot = {s: None if np.isnan(hr_v[i, 0]) else tuple(Q.qnormalize(hr_v[i])) for i, s in enumerate(SIDES)}
+        deltas, _ = self.solver.solve(A, anim, hand_rot, spine_targets=spine_A, shoulder_targets=sh_A)
+        out = base.copy()
+        for n, q in deltas.items():
+            if n in self.col:
+                out[self.col[n]] = q
+        return self._add_noise(out, t)
+
+    # ------------------------------------------------------------ playback
+    def _add_noise(self, q: np.ndarray, t: float) -> np.ndarray:
+        if not self.noise.active:
+            return q
+        return Q.qmul(q, self.noise.quats(t))
+
+    def pose(self, t: float) -> np.ndarray:
+        """Local deltas ``(J, 4)`` of the driven joints at time ``t`` seconds."""
+        if self.opts.interpolation == "ik":
+            return self.pose_ik(t)
+        return self._add_noise(self.track.eval(t + self.offsets), t)
+
+    def deltas(self, t: float) -> dict[int, np.ndarray]:
+        q = self.pose(t)
+        return {n: q[k] for k, n in enumerate(self.nodes)}
+
+    def local_overrides(self, t: float) -> dict[int, np.ndarray]:
+        """Local 4x4 matrices of the driven nodes at time ``t`` (for rendering/skinning)."""
+        return self.sk.local_matrices(self.deltas(t))
+
+    def morphs(self, t: float) -> dict[str, float]:
+        if not self.morph_names:
+            return {}
+        fps = self.opts.stagger.reference_fps
+        lead = self.opts.stagger.head / fps if self.opts.stagger.enabled else 0.0
+        v = self.track.eval_values(self.morph_values, t + lead)
+        return {m: float(x) for m, x in zip(self.morph_names, v)}
+
+    @property
+    def duration(self) -> float:
+        return self.clip.duration + 0.3  # let the stagger and follow-through settle
+
+    def key_errors(self) -> list[dict]:
+        return [kp.error for kp in self.keys]
+
+
+def frame_times(duration: float, fps: float) -> np.ndarray:
+    n = max(1, int(math.floor(duration * fps + 1e-9)) + 1)
+    return np.arange(n) / fps
+
+
+__all__ = ["AnimOptions", "Animator", "FrameSolver", "frame_times", "ease"]
