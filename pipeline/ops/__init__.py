@@ -15,6 +15,7 @@ OP_MODULES = [
     "weld",
     "merge",
     "decimate",
+    "guarded_decimate",
     "fit_budget",
 ]
 
