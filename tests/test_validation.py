@@ -106,3 +106,30 @@ def test_lashes_removed_fail_the_face_view_but_shoes_removed_pass(makehuman_path
 
     heat = read_rgba(diff)
     assert heat.shape[:2] == (128, 128) and np.asarray(heat)[..., :3].max() > 0.5
+
+
+def test_report_html_puts_failures_first_and_embeds_images(skinned_asset, tmp_path):
+    from pipeline.report_html import write_html
+
+    out = copy.deepcopy(skinned_asset)
+    out.materials[0].base_color_factor = (0.1, 0.8, 0.1, 1.0)  # visibly different from every view
+    opts = ValidationOptions(views=["full", "back"], size=32, supersample=1, regions=["image"], timing_frames=1,
+                             thresholds={"back": {"failpercent": 100.0, "flip_max": 1.0}})
+    rows = run_validation(skinned_asset, out, opts, tmp_path)
+    assert [r["passed"] for r in rows] == [False, True]
+    (tmp_path / "step.png").write_bytes((tmp_path / rows[0]["images"]["before"]).read_bytes())
+    report = {
+        "recipe": "r.toml", "passed": False, "validation": rows[::-1],
+        "budget": [{"metric": "triangles", "part": None, "limit": 10, "actual": 5, "ok": True},
+                   {"metric": "bones", "part": None, "limit": 1, "actual": 2, "ok": False}],
+        "input": {"triangles": 64, "draw_calls": 1}, "output": {"triangles": 64, "draw_calls": 1},
+        "steps": [{"op": "weld", "matched": ["Strip"], "before": {"triangles": 64, "draw_calls": 1}, "after": {"triangles": 64, "draw_calls": 1},
+                   "seconds": 0.01, "metrics": {"merged": 3, "images": [{"label": "atlas <preview>", "path": "step.png"}]}}],
+    }
+    page = write_html(report, tmp_path).read_text()
+    assert page.index("<b>full</b>") < page.index("<b>back</b>"), "failing views come first"
+    assert page.index(">bones<") < page.index(">triangles<"), "failing budget rows come first"
+    assert page.count("data:image/png;base64,") == 2 * 3 + 1, "before/after/diff per view plus the step image, embedded"
+    assert "atlas &lt;preview&gt;" in page and "merged=3" in page
+    assert "six_point" in page and "three_point_fill" in page, "rig timings are shown"
+    assert "FAIL" in page
