@@ -29,9 +29,11 @@ def bbox_diagonal(points: np.ndarray) -> float:
 
 
 def sample_surface(points: np.ndarray, tris: np.ndarray, n: int, seed: int = 0) -> np.ndarray:
-    """``n`` area-weighted random points on the triangles, plus every referenced vertex.
+    """``n`` area-weighted random points on the triangles, plus referenced vertices.
 
-    Vertices are included so the max is never blind to a spike at a vertex.
+    Vertices are included so the max is never blind to a spike at a vertex; on meshes
+    with more than ``max(n, 20000)`` vertices a seeded subset of that size is taken so the
+    cost stays bounded on million-triangle inputs.
     """
     p = np.asarray(points, dtype=np.float64)
     t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
@@ -40,10 +42,13 @@ def sample_surface(points: np.ndarray, tris: np.ndarray, n: int, seed: int = 0) 
     a, b, c = p[t[:, 0]], p[t[:, 1]], p[t[:, 2]]
     area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
     verts = p[np.unique(t)]
+    rng = np.random.default_rng(seed)
+    cap = max(n, 20000)
+    if len(verts) > cap:
+        verts = verts[np.sort(rng.choice(len(verts), size=cap, replace=False))]
     total = area.sum()
     if n <= 0 or total <= 0:
         return verts
-    rng = np.random.default_rng(seed)
     idx = rng.choice(len(t), size=n, p=area / total)
     r1 = np.sqrt(rng.random(n))[:, None]
     r2 = rng.random(n)[:, None]
