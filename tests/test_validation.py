@@ -133,3 +133,16 @@ def test_report_html_puts_failures_first_and_embeds_images(skinned_asset, tmp_pa
     assert "atlas &lt;preview&gt;" in page and "merged=3" in page
     assert "six_point" in page and "three_point_fill" in page, "rig timings are shown"
     assert "FAIL" in page
+
+
+def test_reference_avatar_poses_and_lashes(reference_path, tmp_path):
+    from pipeline.gltf_io import load
+
+    src = load(reference_path)
+    opts = ValidationOptions(views=["face"], size=96, supersample=1, poses=["rest", "blink_L=1,blink_R=1", "THINK"], time_rigs=False)
+    rows = run_validation(src, _without(src, "Eyelashes"), opts, tmp_path)
+    eyes = {r["pose"]: r for r in rows if r["region"] == "eyes"}
+    assert set(eyes) == {"rest", "blink_L=1,blink_R=1", "THINK"}
+    assert not eyes["rest"]["passed"], "17k-triangle lashes gone must show in the eye region"
+    same = run_validation(src, copy.deepcopy(src), opts.model_copy(update={"poses": ["blink_L=1,blink_R=1", "THINK"]}), tmp_path / "same")
+    assert all(r["passed"] and r["flip_mean"] == 0 for r in same)
