@@ -4,6 +4,9 @@ Merging primitives with different materials into one draw call needs one materia
 so every source's textures are copied into shared atlas images and the sources'
 UVs are remapped into their rectangle of the atlas.  Three kinds of *charts*:
 
+``factors``
+    When every source shares one factor-only look, no texture is made at all: the
+    merged material keeps the factors (exact at every distance, no quantisation).
 ``palette``
     A factor-only material (no texture) becomes a uniform block of texels
     (``palette_block`` wide, default 16) holding its factors; its UVs all point at
@@ -574,6 +577,18 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
         )
         chart_of[pi] = len(charts) - 1
 
+    if len(charts) == 1 and charts[0].kind == "palette":
+        # one factor-only look: the material's own factors say it exactly, no texture needed
+        m = parts[0].material
+        factors = {
+            "base_color_factor": tuple(float(x) for x in m.base_color_factor),
+            "metallic_factor": float(m.metallic_factor),
+            "roughness_factor": float(m.roughness_factor),
+            "emissive_factor": tuple(float(x) for x in m.emissive_factor),
+        }
+        lays = [PartLayout("factors", np.zeros((len(p.positions), 2), np.float32), np.arange(len(p.positions)), p.triangles, notes=notes[i]) for i, p in enumerate(parts)]
+        report = [{"part": p.name, "method": "factors", "rect": None, "source_size": None, "texel_density_ratio": None, "notes": notes[i]} for i, p in enumerate(parts)]
+        return Atlas(0, 0, {}, lays, factors, 1.0, report)
     try:
         W, H, s, pos = _choose_size(charts, opt)
     except ValueError as e:
@@ -636,6 +651,17 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
         new = np.stack([tex_xy[:, 0] / W, tex_xy[:, 1] / H], axis=1)
         layouts[pi] = PartLayout("unwrap", new.astype(np.float32), un["vmap"], tris, rect, s * un["base_density"], ch.source_size, notes[pi])
 
+    used = np.zeros((H, W), bool)
+    for ci, ch in enumerate(charts):
+        bx, by = pos[ci]
+        rw, rh = _rect_size(ch, s, pad, opt.palette_block)
+        used[by * ALIGN : (by + rh) * ALIGN, bx * ALIGN : (bx + rw) * ALIGN] = True
+    if not used.all():
+        # unused space takes the nearest chart's texels, so deep mips average a chart
+        # with more of itself instead of with black
+        ny, nx = _nearest_fill(used)
+        for slot in images:
+            images[slot] = images[slot][ny, nx]
     report = []
     for pi, lay in enumerate(layouts):
         report.append(

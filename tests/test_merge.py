@@ -118,9 +118,15 @@ def test_render_states_one_draw_call_each():
     assert sorted((x.alpha_mode, x.alpha_cutoff if x.alpha_mode == "MASK" else None, x.double_sided) for x in mats) == sorted(
         {(am, c if am == "MASK" else None, ds) for am, c, ds in specs}
     )
-    # every draw reads the same atlas
-    assert len({x.base_color_texture.index for x in mats}) == 1
-    assert m["texel_density"] and all(r["method"] == "palette" for r in m["texel_density"])
+    # opaque draws share one palette atlas; a state with a single factor-only look keeps
+    # its factors exactly (alpha 0.8 is not quantised into a texel)
+    opaque = [x for x in mats if x.alpha_mode == "OPAQUE"]
+    assert len({x.base_color_texture.index for x in opaque}) == 1
+    others = [x for x in mats if x.alpha_mode != "OPAQUE"]
+    assert all(x.base_color_texture is None for x in others)
+    assert sorted(x.base_color_factor[0] for x in others) == pytest.approx([0.2, 0.3, 0.4])
+    methods = {r["part"]: r["method"] for r in m["texel_density"]}
+    assert set(methods.values()) == {"palette", "factors"}
 
 
 def test_morph_targets_merge_by_name_with_positions_and_normals():
@@ -231,7 +237,7 @@ def test_textured_parts_merge_and_roundtrip(tmp_path):
     a.materials[1].base_color_texture = TextureRef(_add_texture(a, tex))
     tri_before = sum(a.primitive(s).triangle_count for s in a.submeshes())
     m = _run(a)
-    assert m["texture_bytes_after"] > 0 and m["atlas"]["width"] >= 64
+    assert m["texture_bytes_after"] > 0 and m["atlases"][0]["width"] >= 64
     methods = {r["part"]: r["method"] for r in m["texel_density"]}
     assert methods["Glasses"] == "box" and methods["Strip"] == "palette"
     path = tmp_path / "merged.glb"
@@ -258,7 +264,7 @@ def test_makehuman_merges_to_at_most_three_draw_calls(makehuman_path, tmp_path):
     m = _run(a)
     assert m["draw_calls_before"] == 10 and m["draw_calls_after"] <= 3
     assert m["materials_after"] <= 3
-    assert m["atlas"]["density_scale"] == 1.0  # the eye texture keeps its texel density
+    assert all(at["density_scale"] == 1.0 for at in m["atlases"])  # the eye texture keeps its texel density
     assert len(a.skins) == 1 and len(a.skins[0].joints) == len(src.skins[0].joints)
     # posed geometry is the same (a neck and an arm bent)
     def bend(asset):
@@ -278,20 +284,17 @@ def test_makehuman_merges_to_at_most_three_draw_calls(makehuman_path, tmp_path):
     assert sum(b.primitive(s).triangle_count for s in b.submeshes()) == tri_before
 
 
-def test_makehuman_renders_match_unmerged(makehuman_path):
+def test_makehuman_renders_match_unmerged(makehuman_path, tmp_path):
+    """Face, upper body and full views (whole image, eyes, mouth) pass the default thresholds."""
     pytest.importorskip("pyrender")
     try:
-        from pipeline.render import avatar_frame, render_views
-        from pipeline.render.imgdiff import compare_images
-    except ImportError as e:  # the render package is built alongside this op
+        from pipeline.validation import ValidationOptions, run_validation
+    except ImportError as e:  # render validation is built alongside this op
         pytest.skip(f"render validation not available: {e}")
     src = gltf_io.load(makehuman_path)
     a = gltf_io.load(makehuman_path)
     _run(a)
-    fr = avatar_frame(src)
-    views = ["face", "upper_body", "full"]
-    ra = render_views(src, views, size=256, frame=fr)
-    rb = render_views(a, views, size=256, frame=fr)
-    for v in views:
-        r = compare_images(ra[v], rb[v])
-        assert r["passed"], (v, r)
+    rows = run_validation(src, a, ValidationOptions(views=["face", "upper_body", "full"], time_rigs=False), tmp_path)
+    assert {r["view"] for r in rows} == {"face", "upper_body", "full"}
+    failed = [r for r in rows if not r["passed"]]
+    assert not failed, failed

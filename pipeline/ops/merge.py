@@ -194,6 +194,11 @@ def _state_key(part: _Part, skinned: bool, by_material: bool) -> tuple:
     return key + ((part.material_index,) if by_material else ())
 
 
+def _atlas_key(state: tuple) -> tuple:
+    """Render states that may share an atlas: every opaque one; masked/blended by mode and cutoff."""
+    return ("OPAQUE", None) if state[0] == "OPAQUE" else (state[0], state[1])
+
+
 def _remove_nodes(asset: Asset, remove: set[int]) -> None:
     """Delete leaf nodes and remap every node index (children, scenes, skins, animations)."""
     if not remove:
@@ -373,50 +378,57 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     for i, p in enumerate(parts):
         groups.setdefault(_state_key(p, p.mode != "static", not options.atlas), []).append(i)
 
-    # ---------------------------------------------------------------- atlas
-    atlas = None
-    layouts: list[atl.PartLayout] = []
+    # ---------------------------------------------------------------- atlases
+    # one atlas per alpha mode: at deep mips a chart's texels average with its
+    # neighbours', and an opaque neighbour's alpha would make a blended cornea opaque
+    atlases: dict[tuple, tuple[atl.Atlas, list[int], dict[str, int]]] = {}
     if options.atlas:
-        aparts = []
-        for p in parts:
-            uvs = {int(k.split("_")[1]): p.attrs[k] for k in p.attrs if k.startswith("TEXCOORD_")}
-            aparts.append(atl.AtlasPart(p.sm.name, p.material, p.material_index, p.triangles, p.attrs["POSITION"], uvs))
         opt = atl.AtlasOptions(options.max_atlas_size, options.padding, options.min_density, options.square_atlas, options.box_max_tiles)
-        try:
-            atlas = atl.build_atlas(asset, aparts, opt)
-        except atl.AtlasError as e:
-            raise OpError(f"merge: {e}") from None
-        layouts = atlas.layouts
-        needs_tangent = "normalTexture" in atlas.images
-        for p, lay in zip(parts, layouts):
-            if needs_tangent and "TANGENT" not in p.attrs and "normalTexture" in p.material.texture_refs():
-                # tangents from the part's own UVs: its normal map's frame survives the remap
-                uvk = f"TEXCOORD_{atl.ref_tex_coord(p.material.normal_texture)}"
-                if uvk in p.attrs:
-                    p.attrs["TANGENT"] = _tangents(p.attrs["POSITION"], p.attrs["NORMAL"], p.attrs[uvk], p.triangles)
-            vm = lay.vmap
-            if lay.method == "unwrap":
-                p.attrs = {k: v[vm] for k, v in p.attrs.items()}
-                p.targets = [{k: v[vm] for k, v in t.items()} for t in p.targets]
-                p.triangles = lay.triangles
-            for k in [k for k in p.attrs if k.startswith("TEXCOORD_")]:
-                del p.attrs[k]
-            p.attrs["TEXCOORD_0"] = lay.uv
-
-    # ---------------------------------------------------------------- materials, textures
-    new_materials: dict[tuple, int] = {}
-    tex_slots: dict[str, int] = {}
-    if atlas is not None:
-        tex_slots = _add_atlas_textures(asset, atlas, opaque_only=all(k[0] == "OPAQUE" for k in groups), name=options.mesh_name)
+        by_alpha: dict[tuple, list[int]] = {}
+        for key, idxs in groups.items():
+            by_alpha.setdefault(_atlas_key(key), []).extend(idxs)
+        for akey, idxs in by_alpha.items():
+            idxs = sorted(idxs)
+            aparts = []
+            for i in idxs:
+                p = parts[i]
+                uvs = {int(k.split("_")[1]): p.attrs[k] for k in p.attrs if k.startswith("TEXCOORD_")}
+                aparts.append(atl.AtlasPart(p.sm.name, p.material, p.material_index, p.triangles, p.attrs["POSITION"], uvs))
+            try:
+                atlas = atl.build_atlas(asset, aparts, opt)
+            except atl.AtlasError as e:
+                raise OpError(f"merge: {e}") from None
+            needs_tangent = "normalTexture" in atlas.images
+            for i, lay in zip(idxs, atlas.layouts):
+                p = parts[i]
+                if needs_tangent and "TANGENT" not in p.attrs and "normalTexture" in p.material.texture_refs():
+                    # tangents from the part's own UVs: its normal map's frame survives the remap
+                    uvk = f"TEXCOORD_{atl.ref_tex_coord(p.material.normal_texture)}"
+                    if uvk in p.attrs:
+                        p.attrs["TANGENT"] = _tangents(p.attrs["POSITION"], p.attrs["NORMAL"], p.attrs[uvk], p.triangles)
+                vm = lay.vmap
+                if lay.method == "unwrap":
+                    p.attrs = {k: v[vm] for k, v in p.attrs.items()}
+                    p.targets = [{k: v[vm] for k, v in t.items()} for t in p.targets]
+                    p.triangles = lay.triangles
+                for k in [k for k in p.attrs if k.startswith("TEXCOORD_")]:
+                    del p.attrs[k]
+                if lay.method != "factors":
+                    p.attrs["TEXCOORD_0"] = lay.uv
+            label = options.mesh_name if akey[0] == "OPAQUE" else f"{options.mesh_name}_{akey[0].lower()}"
+            tex = _add_atlas_textures(asset, atlas, opaque_only=akey[0] == "OPAQUE", name=label)
+            atlases[akey] = (atlas, idxs, tex)
 
     # ---------------------------------------------------------------- build primitives
+    new_materials: dict[tuple, int] = {}
     skinned_prims: list[tuple[tuple, Primitive, list[int]]] = []
     static_prims: list[tuple[tuple, Primitive, list[int]]] = []
     for key, idxs in groups.items():
         gparts = [parts[i] for i in idxs]
         prim = _concat(gparts)
-        if atlas is not None:
-            prim.material = _group_material(asset, key, gparts, atlas, tex_slots, new_materials, options.mesh_name)
+        if atlases:
+            atlas, _, tex = atlases[_atlas_key(key)]
+            prim.material = _group_material(asset, key, gparts, atlas, tex, new_materials, options.mesh_name)
         else:
             prim.material = gparts[0].material_index
         (skinned_prims if key[3] else static_prims).append((key, prim, idxs))
@@ -505,9 +517,11 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         "notes": notes,
         "nodes_removed": len(remove),
     }
-    if atlas is not None:
-        metrics["atlas"] = {"width": atlas.width, "height": atlas.height, "density_scale": round(float(atlas.scale), 4), "slots": sorted(atlas.images)}
-        metrics["texel_density"] = atlas.report
+    if atlases:
+        metrics["atlases"] = [
+            {"alpha_mode": k[0], "width": at.width, "height": at.height, "density_scale": round(float(at.scale), 4), "slots": sorted(at.images)} for k, (at, _, _) in atlases.items()
+        ]
+        metrics["texel_density"] = [r for at, _, _ in atlases.values() for r in at.report]
     return metrics
 
 
@@ -576,10 +590,12 @@ def _add_atlas_textures(asset: Asset, atlas: atl.Atlas, opaque_only: bool, name:
     """Encode the atlas images once and return slot -> texture index (ORM shares one image)."""
     from pipeline.images import encode_png
 
-    asset.samplers.append(Sampler(mag_filter=9729, min_filter=9987, wrap_s=atl.CLAMP, wrap_t=atl.CLAMP, name=f"{name}_atlas"))
-    smp = len(asset.samplers) - 1
     images = dict(atlas.images)
     out: dict[str, int] = {}
+    if not images:
+        return out
+    asset.samplers.append(Sampler(mag_filter=9729, min_filter=9987, wrap_s=atl.CLAMP, wrap_t=atl.CLAMP, name=f"{name}_atlas"))
+    smp = len(asset.samplers) - 1
     if "occlusionTexture" in images and "metallicRoughnessTexture" in images:
         orm = images.pop("metallicRoughnessTexture").copy()
         orm[..., 0] = images.pop("occlusionTexture")[..., 0]
@@ -608,8 +624,8 @@ def _group_material(asset: Asset, key: tuple, gparts: list[_Part], atlas: atl.At
     ext = copy.deepcopy(gparts[0].material.extensions)
     m = Material(
         name=f"{name}_{alpha.lower()}{'' if cutoff is None else f'_{cutoff:g}'}{'_2s' if ds else ''}",
-        base_color_factor=(1.0, 1.0, 1.0, 1.0),
-        base_color_texture=TextureRef(tex["baseColorTexture"]),
+        base_color_factor=tuple(float(x) for x in f["base_color_factor"]),
+        base_color_texture=TextureRef(tex["baseColorTexture"]) if "baseColorTexture" in tex else None,
         metallic_factor=float(f["metallic_factor"]),
         roughness_factor=float(f["roughness_factor"]),
         metallic_roughness_texture=TextureRef(tex["metallicRoughnessTexture"]) if "metallicRoughnessTexture" in tex else None,
