@@ -188,3 +188,24 @@ def test_reference_avatar_every_view_headless(reference_path):
     for v, im in imgs.items():
         fg = (np.abs(im.astype(int) - bg).max(axis=2) > 8).mean()
         assert 0.03 < fg < 0.99, f"{v}: avatar covers {fg:.0%} of the frame"
+
+
+def test_render_cli_writes_one_png_per_view(skinned_asset, tmp_path, capsys):
+    import json
+
+    from pipeline import gltf_io
+    from pipeline.cli import main
+    from pipeline.images import read_rgba
+
+    glb = tmp_path / "strip.glb"
+    gltf_io.save(skinned_asset, glb)
+    out = tmp_path / "renders"
+    assert main(["render", str(glb), "--view", "full,back", "--rig", "six_point", "--out", str(out), "--size", "40", "--supersample", "1", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert set(doc["images"]) == {"full", "back"}
+    for v in ("full", "back"):
+        assert read_rgba(out / f"{v}.png").shape == (40, 40, 4)
+    assert sorted(p.name for p in out.iterdir()) == ["back.png", "full.png"], "no temp files left"
+    assert main(["render", str(glb), "--view", "selfie", "--out", str(out)]) == 2
+    assert "unknown view 'selfie'" in capsys.readouterr().err
+    assert main(["render", str(glb), "--rig", "studio", "--out", str(out)]) == 2
