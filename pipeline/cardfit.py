@@ -491,7 +491,8 @@ def _ray_distance(points: np.ndarray, grid: np.ndarray, pad: float) -> float:
     tmp.rect = (0, 0, 1, 1)
     m = card_mesh([tmp], 1)
     mesh = trimesh.Trimesh(m["POSITION"], m["triangles"], process=False)
-    _, dist, _ = trimesh.proximity.closest_point(mesh, points)
+    stride = max(1, len(points) // 4000)  # a percentile needs a sample, not every point
+    _, dist, _ = trimesh.proximity.closest_point(mesh, points[::stride])
     return float(np.percentile(dist, 99.5) * 1.25 + pad)
 
 

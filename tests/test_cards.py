@@ -306,3 +306,31 @@ def test_makehuman_teeth_and_lashes(makehuman):
     assert [s.name for s in a.submeshes()] == [s.name for s in makehuman.submeshes()]
     body = next(s for s in a.submeshes() if s.name == "Body")
     assert np.array_equal(a.primitive(body).positions, makehuman.primitive(next(s for s in makehuman.submeshes() if s.name == "Body")).positions)
+
+
+# ------------------------------------------------------------------ reference avatar
+@pytest.fixture(scope="module")
+def reference(reference_path):
+    return load(reference_path)
+
+
+def test_reference_lashes_and_teeth(reference):
+    a = copy.deepcopy(reference)
+    names = reference.meshes[next(s for s in reference.submeshes() if s.name == "Eyelashes").mesh].target_names
+    m = _run(a, "eyelashes", names=["Eyelashes"])
+    assert m["triangles_before"] > 17000 and m["triangles_after"] <= 700 and m["cards"] == 4
+    lashes = next(s for s in a.submeshes() if s.name == "Eyelashes")
+    assert a.meshes[lashes.mesh].target_names == names  # same morphs, same order
+    prim = a.primitive(lashes)
+    assert len(prim.targets) == len(names)
+    # blink_L closes the character's left upper lid: that card moves down, the right ones stay
+    sub = m["submeshes"][0]
+    r, c = sub["grid"][0]
+    per = (r + 1) * (c + 1)
+    rest = posed_positions(a, lashes)
+    blink = posed_positions(a, lashes, morphs={"blink_L": 1.0})
+    moved = {lab: float((blink - rest)[k * per : (k + 1) * per, 1].mean()) for k, lab in enumerate(sub["labels"])}
+    assert moved["left_upper"] < -0.002
+    assert abs(moved["right_upper"]) < 0.1 * abs(moved["left_upper"])
+    m2 = _run(a, "teeth", names=["Teeth"])
+    assert m2["triangles_after"] <= 500 and m2["submeshes"][0]["labels"] == ["upper_arch", "lower_arch"]
