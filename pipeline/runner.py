@@ -91,6 +91,11 @@ def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool
 
         staging.mkdir(parents=True, exist_ok=True)
         validation_rows = run_validation(source_asset, asset, rec.validation, staging)
+        from pipeline.validation import rig_timings
+
+        timings = rig_timings(staging)
+        if timings:
+            report["rig_timings"] = timings
     report["validation"] = validation_rows
     report["passed"] = all(r["ok"] for r in budget_rows) and all(r.get("passed", True) for r in validation_rows)
     log(_summary_line("output:", report["output"]))
