@@ -84,6 +84,7 @@ class Clip(BaseModel):
     description: str = ""
     hands: Literal["right", "left", "both"] = Field("right", description="sides under purposeful control")
     keys: list[Key]
+    missing: list[str] = Field(default_factory=list, description="sequence glosses the library lacks (played as a neutral beat)")
 
     @property
     def duration(self) -> float:
@@ -172,24 +173,33 @@ def sequence_clip(seq: Sequence, path: Path | None = None) -> Clip:
     dropped for every sign but the first (the transition replaces it).
     """
     keys: list[Key] = []
-    t0 = 0.0
     hands: set[str] = set()
-    for si, sentence in enumerate(seq.sentences):
-        for item in sentence:
+    missing: list[str] = []
+    lib = library()
+    items = [(si, item) for si, sentence in enumerate(seq.sentences) for item in sentence]
+    for n, (si, item) in enumerate(items):
+        if item.sign.upper() in lib:
             clip = load_clip(item.sign)
+            ks = list(clip.keys)
             hands.add(clip.hands)
-            ks = clip.keys if not keys else clip.keys[1:] or clip.keys
-            base = ks[0].t
-            start = t0 if not keys else keys[-1].t + keys[-1].hold + seq.transition
-            for k in ks:
-                keys.append(k.model_copy(update={"t": start + (k.t - base)}))
-            if item.hold:
-                last = keys[-1]
-                keys[-1] = last.model_copy(update={"hold": last.hold + item.hold})
-        if keys and si < len(seq.sentences) - 1:
-            last = keys[-1]
-            keys[-1] = last.model_copy(update={"hold": last.hold + seq.pause})
+        else:  # a neutral beat: hands come together in signing space
+            missing.append(item.sign)
+            beat = HandKey(at="space", offset=(0.07, -0.1, 0.0), shape="flat", palm="left", fingers="forward")
+            beat_l = HandKey(at="space", offset=(-0.07, -0.1, -0.02), shape="flat", palm="right", fingers="forward")
+            ks = [Key(t=0.0, hold=0.0), Key(t=0.5, hold=0.25, right=beat, left=beat_l)]
+        last_sign = n == len(items) - 1
+        if keys:
+            ks = ks[1:] or ks  # the transition from the previous sign replaces its start pose
+        if not last_sign and len(ks) > 1:
+            ks = ks[:-1]  # ... and the next sign replaces its return to rest (co-articulation)
+        base = ks[0].t
+        start = 0.0 if not keys else keys[-1].t + keys[-1].hold + seq.transition
+        for k in ks:
+            keys.append(k.model_copy(update={"t": start + (k.t - base)}))
+        extra = item.hold + (seq.pause if (not last_sign and items[n + 1][0] != si) else 0.0)
+        if extra:
+            keys[-1] = keys[-1].model_copy(update={"hold": keys[-1].hold + extra})
     if not keys:
         raise InputError(path or seq.name, "sentences", "a sequence needs at least one sign")
-    both = "both" if ("both" in hands or len(hands) > 1) else next(iter(hands))
-    return Clip(name=seq.name, description=seq.description, hands=both, keys=keys)
+    both = "both" if ("both" in hands or len(hands) != 1) else next(iter(hands))
+    return Clip(name=seq.name, description=seq.description, hands=both, keys=keys, missing=missing)

@@ -11,9 +11,9 @@ acceleration at both ends, the smooth acceleration of muscle-driven motion);
 
 from __future__ import annotations
 
-import numpy as np
+import bisect
 
-from pipeline.anim.quat import qnormalize
+import numpy as np
 
 EASINGS = ("ease", "cubic", "linear")
 
@@ -77,6 +77,10 @@ class PoseTrack:
         self.antic = np.zeros(K) if antic is None else np.asarray(antic, dtype=np.float64)
         self.follow = np.zeros(K) if follow is None else np.asarray(follow, dtype=np.float64)
         self.K, self.J = K, J
+        self._times = self.times.tolist()
+        self._leave = self.leave.tolist()
+        self._dur = self.dur.tolist()
+        self._shaped = bool(np.any(self.antic) or np.any(self.follow))
         self.cols = np.arange(J)
         # hemisphere-align consecutive keys once so interpolation takes the short way
         for k in range(1, K):
@@ -90,26 +94,53 @@ class PoseTrack:
         u = (tj - self.leave[k]) / self.dur[k]
         u = np.clip(u / self.rate, 0.0, 1.0)
         u = np.where(tj < self.times[0], 0.0, u)
-        a = shaped(u, self.kind, self.antic[k1], self.follow[k1])
+        a = shaped(u, self.kind, self.antic[k1], self.follow[k1]) if self._shaped else ease(u, self.kind)
         return k, k1, a
 
     def eval(self, tj) -> np.ndarray:
         """Local deltas ``(J, 4)`` at per-joint times ``tj`` (scalar or (J,))."""
         tj = np.broadcast_to(np.asarray(tj, dtype=np.float64), (self.J,))
         k, k1, a = self.segment(tj)
+        return self._blend(k, k1, a)
+
+    def _blend(self, k, k1, a):
         q0 = self.poses[k, self.cols]
         q1 = self.poses[k1, self.cols]
-        # nlerp with a slerp-like correction is plenty for key-to-key steps; it is
-        # exact at a = 0 and 1, keeps extrapolation (anticipation/overshoot) sane and
-        # costs a handful of vector ops
-        return qnormalize(q0 + a[:, None] * (q1 - q0))
+        # normalised lerp between hemisphere-aligned keys: exact at the keys, smooth,
+        # sane under extrapolation (anticipation/overshoot) and a handful of vector ops
+        q = q0 + a[:, None] * (q1 - q0)
+        return q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
 
-    def eval_values(self, values: np.ndarray, t: float) -> np.ndarray:
-        """Interpolate per-key vectors ``values`` (K, ...) with the same timing (joint 0's rate)."""
-        tj = np.asarray([t], dtype=np.float64)
-        k = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.K - 1))
-        k1 = min(k + 1, self.K - 1)
-        u = float(np.clip((t - self.leave[k]) / self.dur[k], 0.0, 1.0)) if t >= self.times[0] else 0.0
-        a = float(shaped(np.array([u]), self.kind, self.antic[k1:k1 + 1], self.follow[k1:k1 + 1])[0])
-        del tj
-        return values[k] + a * (values[k1] - values[k])
+    def eval_groups(self, t: float, group_offsets: list[float], group_rates: list[float], group_of: np.ndarray) -> np.ndarray:
+        """Like :meth:`eval` when joints share a few (offset, rate) clocks: one scalar
+        segment lookup per clock instead of a vectorised one per joint (the per-frame path)."""
+        ks, k1s, al = [], [], []
+        for off, rate in zip(group_offsets, group_rates):
+            k, k1, a = self.alpha_scalar(t + off, rate)
+            ks.append(k)
+            k1s.append(k1)
+            al.append(a)
+        return self._blend(np.take(ks, group_of), np.take(k1s, group_of), np.take(al, group_of))
+
+    def alpha_scalar(self, t: float, rate: float = 1.0) -> tuple[int, int, float]:
+        """``(k, k1, alpha)`` for one clock, in plain floats (the per-frame IK path)."""
+        k = bisect.bisect_right(self._times, t) - 1
+        k = 0 if k < 0 else (self.K - 1 if k > self.K - 1 else k)
+        k1 = k + 1 if k + 1 < self.K else k
+        if t < self._times[0]:
+            return k, k1, 0.0
+        u = (t - self._leave[k]) / self._dur[k] / rate
+        u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
+        if self._shaped:
+            return k, k1, float(shaped(np.array([u]), self.kind, self.antic[k1:k1 + 1], self.follow[k1:k1 + 1])[0])
+        if self.kind == "linear":
+            return k, k1, u
+        if self.kind == "cubic":
+            return k, k1, u * u * (3.0 - 2.0 * u)
+        return k, k1, u * u * u * (u * (u * 6.0 - 15.0) + 10.0)
+
+    def eval_values(self, values, t: float):
+        """Interpolate per-key rows ``values[k]`` (lists of floats) on one clock."""
+        k, k1, a = self.alpha_scalar(t)
+        v0, v1 = values[k], values[k1]
+        return [x + a * (y - x) for x, y in zip(v0, v1)]

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.anim.quat import q_from_rotvec, qconj, qmul
+from pipeline.anim.quat import q_to_matrix
 
 DEFAULT_AMP_DEG = {"hips": 0.4, "spine": 0.5, "chest": 0.4, "upperChest": 0.4, "neck": 0.5, "head": 0.5,
                    "Shoulder": 0.6, "UpperArm": 0.6, "LowerArm": 0.5, "Hand": 0.4, "finger": 0.3}
@@ -117,8 +117,10 @@ class NoiseField:
         rng = np.random.default_rng(cfg.seed + 1)
         self.phase = rng.uniform(0, 256, size=(len(nodes), 3))
         self.noise = Perlin1D(cfg.seed)
-        self.P = np.array([sk.torso_frame_q(n) for n in nodes]) if nodes else np.zeros((0, 4))
-        self.Pc = qconj(self.P)
+        P = np.array([sk.torso_frame_q(n) for n in nodes]) if nodes else np.zeros((0, 4))
+        # conjugating a rotation by P is rotating its axis by P: keep P as 3x3 matrices
+        self.M = q_to_matrix(P) if nodes else np.zeros((0, 3, 3))
+        self.M_half = 0.5 * self.M
         self.active = bool(amp.any())
 
     def rotvec(self, t: float) -> np.ndarray:
@@ -127,5 +129,11 @@ class NoiseField:
 
     def quats(self, t: float) -> np.ndarray:
         """Noise as local deltas ``(J, 4)`` (torso-axis rotations moved into each joint)."""
-        q = q_from_rotvec(self.rotvec(t))
-        return qmul(qmul(self.P, q), self.Pc)
+        r = self.rotvec(t)
+        h = (self.M_half @ r[:, :, None])[:, :, 0]
+        # (h, 1) normalised is a rotation by 2 atan(|r|/2) = |r| (1 - |r|^2/12): exact
+        # enough for sub-degree noise and cheaper than sin/cos per joint
+        q = np.empty((len(h), 4))
+        q[:, :3] = h
+        q[:, 3] = 1.0
+        return q / np.sqrt(1.0 + np.sum(h * h, axis=1))[:, None]

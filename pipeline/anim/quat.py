@@ -18,19 +18,35 @@ import numpy as np
 # ------------------------------------------------------------------ numpy, vectorised
 
 
+def _qmul_table() -> np.ndarray:
+    """(16, 4) signs so that ``qmul(a, b) = (a_j b_k) @ table`` for the outer product a_j b_k."""
+    t = np.zeros((4, 4, 4))
+    # x, y, z, w components of the Hamilton product, as (index of a, index of b, sign)
+    terms = {
+        0: [(3, 0, 1), (0, 3, 1), (1, 2, 1), (2, 1, -1)],
+        1: [(3, 1, 1), (0, 2, -1), (1, 3, 1), (2, 0, 1)],
+        2: [(3, 2, 1), (0, 1, 1), (1, 0, -1), (2, 3, 1)],
+        3: [(3, 3, 1), (0, 0, -1), (1, 1, -1), (2, 2, -1)],
+    }
+    for i, ts in terms.items():
+        for j, k, sgn in ts:
+            t[j, k, i] = sgn
+    return t.reshape(16, 4)
+
+
+_QMUL = _qmul_table()
+
+
 def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a * b`` (apply ``b`` first, then ``a``)."""
-    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=np.float64), -1, 0)
-    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=np.float64), -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
+    """Hamilton product ``a * b`` (apply ``b`` first, then ``a``), broadcasting leading axes.
+
+    Written as one outer product and one small matrix product: three numpy calls
+    instead of a few dozen elementwise ones, which matters for (J, 4) arrays.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    outer = a[..., :, None] * b[..., None, :]
+    return outer.reshape(outer.shape[:-2] + (16,)) @ _QMUL
 
 
 def qconj(q: np.ndarray) -> np.ndarray:

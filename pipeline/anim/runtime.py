@@ -29,7 +29,7 @@ from pipeline.anim.ik import ArmIK, _q_from_frames, chain_world
 from pipeline.anim.interp import PoseTrack, ease
 from pipeline.anim.noise import NoiseConfig, NoiseField
 from pipeline.anim.skeleton import FINGERS, SEGMENTS, SIDES, Skeleton
-from pipeline.anim.spine import SpineConfig, SpineSolver, euler_xyz_quat
+from pipeline.anim.spine import SpineConfig, SpineSolver, euler_xyz_quat, spine_angles
 from pipeline.anim.timing import StaggerConfig, joint_offsets, role_group
 
 D2R = math.pi / 180.0
@@ -94,39 +94,72 @@ class FrameSolver:
         self.spine = SpineSolver(sk, opts.spine_config)
         self.arms = {s: ArmIK(sk, s, swivel_deg=opts.swivel_deg, soft=opts.soft) for s in SIDES}
         self.use_spine = opts.spine
-        # chains root -> ... -> upper arm's parent, starting below a constant prefix
+        # chain FK hips -> upper arm, precomputed as tuples; nodes that are never posed
+        # (MakeHuman's spine05, spine03, shoulder01...) are folded into the next step,
+        # and the spine part shared by both arms is walked once per frame
         hips = sk.roles["hips"]
         pre = int(sk.parents[hips])
         self.base_pos, self.base_rot = chain_world(sk, {}, pre) if pre >= 0 else ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
         world_scale = np.linalg.norm(sk.rest_world[:, :3, :3], axis=1).mean(axis=1)
-        self.chains = {}
+        posed = set(self.spine.chain) | {n for n in self.spine.clav.values() if n is not None} | {hips}
+        paths = {}
         for s, arm in self.arms.items():
             chain = []
-            i = arm.upper
+            i = int(sk.parents[arm.upper])
             while i >= 0 and i != pre:
                 chain.append(i)
                 i = int(sk.parents[i])
-            chain.reverse()
-            steps = []
-            for n in chain:
-                par = int(sk.parents[n])
-                ps = world_scale[par] if par >= 0 else 1.0
-                steps.append((n, tuple(float(v) * ps for v in sk.rest_t[n]), tuple(float(v) for v in sk.rest_q[n])))
-            self.chains[s] = steps
+            paths[s] = chain[::-1]  # hips ... upper arm's parent
+        common = 0
+        while common < min(len(paths["left"]), len(paths["right"])) and paths["left"][common] == paths["right"][common]:
+            common += 1
 
-    def shoulder(self, side: str, deltas: dict):
-        """World position of the upper-arm joint and world rotation of its parent."""
-        pos, rot = self.base_pos, self.base_rot
+        def steps(nodes, final=None):
+            out = []
+            acc_t, acc_q = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+            for n in nodes:
+                par = int(sk.parents[n])
+                ps = float(world_scale[par]) if par >= 0 else 1.0
+                t = tuple(float(v) * ps for v in sk.rest_t[n])
+                tq = Q.prot(acc_q, t)
+                acc_t = (acc_t[0] + tq[0], acc_t[1] + tq[1], acc_t[2] + tq[2])
+                acc_q = Q.pmul(acc_q, tuple(float(v) for v in sk.rest_q[n]))
+                if n in posed:
+                    out.append((n, acc_t, acc_q))
+                    acc_t, acc_q = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
+            if acc_t != (0.0, 0.0, 0.0) or acc_q != (0.0, 0.0, 0.0, 1.0):
+                out.append((None, acc_t, acc_q))
+            return out
+
+        self.trunk = steps(paths["left"][:common])
+        self.limbs = {s: steps(paths[s][common:]) for s in SIDES}
+        self.upper_t = {}
+        for s, arm in self.arms.items():
+            par = int(sk.parents[arm.upper])
+            self.upper_t[s] = tuple(float(v) * float(world_scale[par]) for v in sk.rest_t[arm.upper])
+
+    @staticmethod
+    def _walk(pos, rot, steps, deltas):
         prot, pmul = Q.prot, Q.pmul
-        steps = self.chains[side]
-        parent_rot = rot
         for n, t, q in steps:
             off = prot(rot, t)
             pos = (pos[0] + off[0], pos[1] + off[1], pos[2] + off[2])
-            parent_rot = rot
-            d = deltas.get(n)
+            d = deltas.get(n) if n is not None else None
             rot = pmul(rot, pmul(q, d) if d is not None else q)
-        return pos, parent_rot
+        return pos, rot
+
+    def shoulders(self, deltas: dict) -> dict:
+        """Per side: world position of the upper-arm joint and world rotation of its parent."""
+        pos, rot = self._walk(self.base_pos, self.base_rot, self.trunk, deltas)
+        out = {}
+        for s in SIDES:
+            p, r = self._walk(pos, rot, self.limbs[s], deltas)
+            off = Q.prot(r, self.upper_t[s])
+            out[s] = ((p[0] + off[0], p[1] + off[1], p[2] + off[2]), r)
+        return out
+
+    def shoulder(self, side: str, deltas: dict):
+        return self.shoulders(deltas)[side]
 
     def solve(self, A: dict, anim: dict, hand_rot: dict | None = None, swivel: dict | None = None,
               spine_targets: dict | None = None, shoulder_targets: dict | None = None) -> tuple[dict, dict]:
@@ -138,21 +171,22 @@ class FrameSolver:
         """
         out = dict(anim)
         if self.use_spine:
+            sp = self.spine
             st = spine_targets or A
-            ext = self.spine.deltas(st["right"], st["left"])
+            vr, vl = sp.torso_vectors(st["right"], st["left"])
+            ang = spine_angles(vr, vl, sp.L, sp.cfg)
+            ang_sh = None
             if shoulder_targets is not None and shoulder_targets is not st:
-                ext_sh = self.spine.deltas(shoulder_targets["right"], shoulder_targets["left"])
-                for s in SIDES:
-                    n = self.spine.clav[s]
-                    if n is not None:
-                        ext[n] = ext_sh[n]
-            for n, q in ext.items():
+                vr, vl = sp.torso_vectors(shoulder_targets["right"], shoulder_targets["left"])
+                ang_sh = spine_angles(vr, vl, sp.L, sp.cfg)
+            for n, q in sp.deltas_from_angles(ang, ang_shoulder=ang_sh).items():
                 a = out.get(n)
                 out[n] = Q.pmul(a, q) if a is not None else q
         sols = {}
+        sh = self.shoulders(out)
         for s in SIDES:
             arm = self.arms[s]
-            S, P = self.shoulder(s, out)
+            S, P = sh[s]
             sol = arm.solve(S, P, A[s], swivel=None if not swivel or swivel.get(s) is None else swivel[s],
                             hand_rot=None if not hand_rot else hand_rot.get(s))
             out[arm.upper] = sol.upper
@@ -192,6 +226,10 @@ class Animator:
         times = [k.t for k in clip.keys]
         holds = [k.hold for k in clip.keys]
         self.track = PoseTrack(times, holds, poses, kind, rate, antic, follow)
+        clocks = sorted({(float(o), float(r)) for o, r in zip(self.offsets, rate)})
+        self._clock_off = [c[0] for c in clocks]
+        self._clock_rate = [c[1] for c in clocks]
+        self._clock_of = np.array([clocks.index((float(o), float(r))) for o, r in zip(self.offsets, rate)])
         self.anim_track = None
         if self.opts.interpolation == "ik":
             self._init_ik_mode(times, holds, kind, rate)
@@ -259,7 +297,7 @@ class Animator:
         for key in self.clip.keys:
             hks = {}
             for s in SIDES:
-                hk = getattr(key, s) or prev.get(s) or HandKey(at="space", offset=(0.17 if s == "right" else -0.17, 0.04, -0.2), shape="relaxed")
+                hk = getattr(key, s) or prev.get(s) or HandKey(at="space", offset=(0.14 if s == "right" else -0.14, -0.08, -0.10), shape="relaxed")
                 prev[s] = hk
                 hks[s] = hk
                 if hk.shape is not None:
@@ -340,18 +378,28 @@ class Animator:
                 if g == "fingers":
                     anim[k, self.col[n]] = self.keys[k].deltas.get(n, (0, 0, 0, 1))
         self.anim_track = PoseTrack(times, holds, anim, kind, rate)
-        self.target_values = np.array([[kp.wrist_targets[s] for s in SIDES] for kp in self.keys])  # (K, 2, 3)
+        self.target_values = [[float(v) for s in SIDES for v in kp.wrist_targets[s]] for kp in self.keys]  # K x 6
         hr = []
         for kp in self.keys:
             row = []
-            for s in SIDES:
-                row.append(kp.hand_rot[s] if kp.hand_rot[s] is not None else (np.nan,) * 4)
+            for i, s in enumerate(SIDES):
+                # keys without an orientation use the hand's solved world rotation, so the
+                # per-frame path always has one and never snaps back to the rest rotation
+                q = kp.hand_rot[s]
+                if q is None:
+                    q = chain_world(self.sk, kp.deltas, self.sk.roles[f"{s}Hand"])[1]
+                q = np.asarray(q, dtype=np.float64)
+                if hr and np.dot(q, hr[-1][i]) < 0:
+                    q = -q
+                row.append(q)
             hr.append(row)
-        self.hand_rot_values = np.array(hr, dtype=np.float64)
+        self.hand_rot_values = [[float(v) for row_s in row for v in row_s] for row in hr]  # K x 8
+        chain = set(self.sk.spine_chain())
+        self._spine_cols = [(k, n) for k, n in enumerate(self.nodes) if n in chain]
 
     def _targets_at(self, t: float) -> dict:
         v = self.track.eval_values(self.target_values, t)
-        return {s: (float(v[i, 0]), float(v[i, 1]), float(v[i, 2])) for i, s in enumerate(SIDES)}
+        return {"left": (v[0], v[1], v[2]), "right": (v[3], v[4], v[5])}
 
     def pose_ik(self, t: float) -> np.ndarray:
         """Per-frame IK: Cartesian target interpolation, spine + IK solved every frame."""
@@ -361,19 +409,20 @@ class Animator:
         A = self._targets_at(arm_t)
         spine_A = self._targets_at(t + st.spine_middle / fps) if st.enabled else A
         sh_A = self._targets_at(t + st.shoulder / fps) if st.enabled else A
-        base = self.anim_track.eval(t + self.offsets)
-        anim = {}
-        for k, n in enumerate(self.nodes):
-            g = self.groups[k]
-            if g in ("head", "neck", "eyes", "spine_lower", "spine_middle", "spine_upper", "hips"):
-                anim[n] = (base[k, 0], base[k, 1], base[k, 2], base[k, 3])
+        base = self.anim_track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of)
+        rows = base.tolist()
+        anim = {n: tuple(rows[k]) for k, n in self._spine_cols}
         hr_v = self.track.eval_values(self.hand_rot_values, arm_t)
-        hand_rot = {s: None if np.isnan(hr_v[i, 0]) else tuple(Q.qnormalize(hr_v[i])) for i, s in enumerate(SIDES)}
+        hand_rot = {}
+        for i, s in enumerate(SIDES):
+            q = hr_v[4 * i: 4 * i + 4]
+            n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+            hand_rot[s] = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
         deltas, _ = self.solver.solve(A, anim, hand_rot, spine_targets=spine_A, shoulder_targets=sh_A)
-        out = base.copy()
-        for n, q in deltas.items():
-            if n in self.col:
-                out[self.col[n]] = q
+        col = self.col
+        items = [(col[n], q) for n, q in deltas.items() if n in col]
+        out = base
+        out[[c for c, _ in items]] = [q for _, q in items]
         return self._add_noise(out, t)
 
     # ------------------------------------------------------------ playback
@@ -386,7 +435,7 @@ class Animator:
         """Local deltas ``(J, 4)`` of the driven joints at time ``t`` seconds."""
         if self.opts.interpolation == "ik":
             return self.pose_ik(t)
-        return self._add_noise(self.track.eval(t + self.offsets), t)
+        return self._add_noise(self.track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of), t)
 
     def deltas(self, t: float) -> dict[int, np.ndarray]:
         q = self.pose(t)

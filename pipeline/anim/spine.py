@@ -194,8 +194,11 @@ class SpineSolver:
         vl = (x0 * l_[0] + x1 * l_[1] + x2 * l_[2], y0 * l_[0] + y1 * l_[1] + y2 * l_[2], z0 * l_[0] + z1 * l_[1] + z2 * l_[2])
         return vr, vl
 
-    def deltas_from_angles(self, ang, scale_spine: float = 1.0, scale_shoulder: float = 1.0) -> dict:
+    def deltas_from_angles(self, ang, scale_spine: float = 1.0, scale_shoulder: float = 1.0, ang_shoulder=None) -> dict:
+        """Local deltas from :func:`spine_angles` output (shoulders from ``ang_shoulder`` if given)."""
         flex, lat, bz, twist, rr, fr, rl, fl = ang
+        if ang_shoulder is not None:
+            rr, fr, rl, fl = ang_shoulder[4:]
         out = {}
         for n, wb, wt in zip(self.chain, self.wb, self.wt):
             k = scale_spine

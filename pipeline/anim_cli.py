@@ -1,0 +1,227 @@
+"""``avatar-pipeline animate``: play a sign clip on an avatar and render it.
+
+Frames go to ``OUT/frames/NNNN.png`` (``OUT/frames_control`` too with
+``--side-by-side``, which writes the control left and the treatment right, as in
+the paper's study); ``--video`` adds ``OUT/<clip>.mp4`` (or ``.gif`` when no MP4
+writer is available).  ``--json`` prints the runtime's metrics: median per-frame
+cost in microseconds (the pose only, without skinning and rendering), skinning
+cost, IK error, measured onset stagger, wrist jerk against linear interpolation
+and noise amplitudes.  This module lives outside :mod:`pipeline.anim` because it
+renders.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("animate", help="render a sign clip on an avatar (frames, video, metrics)")
+    p.add_argument("file", help="avatar .glb/.gltf")
+    p.add_argument("--clip", required=True, help="sign or sequence name from the library, or a clip .toml")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-spine", action="store_true", help="disable the automatic spine and shoulder extension")
+    p.add_argument("--no-noise", action="store_true", help="disable held-posture noise")
+    p.add_argument("--no-stagger", action="store_true", help="disable staggered onsets")
+    p.add_argument("--interp", default="ease", choices=["ease", "cubic", "linear", "ik"], help="interpolation (default ease)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
+    p.add_argument("--size", type=int, default=384, help="frame edge in pixels (default 384)")
+    p.add_argument("--view", default="upper_body", help="camera view (default upper_body)")
+    p.add_argument("--rig", default="three_point_fill", help="lighting rig (default three_point_fill)")
+    p.add_argument("--seed", type=int, default=7, help="noise seed (default 7)")
+    p.add_argument("--bone-map", default=None, help="role=node overrides, comma separated (e.g. chest=spine03)")
+    p.add_argument("--every", type=int, default=1, help="render every Nth frame only (default 1)")
+    p.add_argument("--video", action="store_true", help="also write an MP4 (GIF fallback)")
+    p.add_argument("--side-by-side", action="store_true", help="render control (no spine, no stagger) beside the treatment")
+    p.add_argument("--no-render", action="store_true", help="metrics only, no frames")
+    p.add_argument("--json", action="store_true", help="print metrics as JSON")
+    p.set_defaults(func=run)
+
+
+def _options(args, control: bool = False):
+    from pipeline.anim.noise import NoiseConfig
+    from pipeline.anim.runtime import AnimOptions
+    from pipeline.anim.timing import StaggerConfig
+
+    return AnimOptions(
+        spine=not (args.no_spine or control),
+        noise=NoiseConfig(enabled=not args.no_noise, seed=args.seed),
+        stagger=StaggerConfig(enabled=not (args.no_stagger or control)),
+        interpolation=args.interp,
+    )
+
+
+def _bone_map(args) -> dict[str, str] | None:
+    if not args.bone_map:
+        return None
+    out = {}
+    for part in args.bone_map.split(","):
+        role, eq, node = part.partition("=")
+        if not eq:
+            raise InputError("--bone-map", None, f"{part!r} is not role=node")
+        out[role.strip()] = node.strip()
+    return out
+
+
+def _median_us(fn, ts, repeat: int = 3) -> float:
+    samples = []
+    for _ in range(repeat):
+        for t in ts:
+            t0 = time.perf_counter()
+            fn(t)
+            samples.append(time.perf_counter() - t0)
+    return float(np.median(samples) * 1e6)
+
+
+def metrics(sk, animator_cls, clip, opts, fps: float, asset=None) -> dict:
+    """Runtime metrics of one clip (pose cost, IK error, stagger, jerk, noise)."""
+    from pipeline.anim.noise import NoiseConfig
+    from pipeline.anim.runtime import frame_times
+    from pipeline.anim.timing import role_group
+
+    an = animator_cls(sk, clip, opts)
+    ts = frame_times(an.duration, fps)
+    out: dict = {"clip": clip.name, "fps": fps, "frames": int(len(ts)), "duration_s": round(float(ts[-1]), 4),
+                 "bone_map": sk.map_name, "joints_driven": len(an.nodes)}
+    out["runtime_us_median"] = round(_median_us(an.pose, ts), 2)
+    ik_opts = opts.model_copy(update={"interpolation": "ik"})
+    an_ik = animator_cls(sk, clip, ik_opts)
+    out["runtime_ik_per_frame_us_median"] = round(_median_us(an_ik.pose, ts), 2)
+    out["ik_error_max_m"] = float(max(max(e.values()) for e in an.key_errors()))
+    out["ik_reached"] = all(all(kp.reached.values()) for kp in an.keys)
+    if asset is not None:
+        from pipeline.anim.skinning import posed_positions
+
+        sms = [sm for sm in asset.submeshes() if asset.nodes[sm.node].skin is not None]
+        sample = ts[:: max(1, len(ts) // 5)]
+
+        def skin(t):
+            world = asset.world_matrices(an.local_overrides(t))
+            for sm in sms:
+                posed_positions(asset, sm, world)
+
+        out["skinning_ms_median"] = round(_median_us(skin, sample, 1) / 1000.0, 2)
+    # noiseless runs for stagger and jerk
+    quiet = opts.model_copy(update={"noise": NoiseConfig(enabled=False)})
+    qa = animator_cls(sk, clip, quiet)
+    poses = np.array([qa.pose(t) for t in ts])  # (F, J, 4)
+    # onset per group in the first transition: the first frame where the group has
+    # covered 2% of its own motion towards key 1 (amplitude-independent)
+    dev = 2 * np.degrees(np.arccos(np.clip(np.abs(np.sum(poses * poses[:1], axis=-1)), 0, 1)))  # (F, J)
+    first_end = clip.keys[1].t + clip.keys[1].hold if len(clip.keys) > 1 else ts[-1]
+    span = ts <= first_end + 0.2
+    groups = [role_group(r) for r in qa.roles]
+    onset = {}
+    for g in sorted(set(groups)):
+        cols = [k for k, gg in enumerate(groups) if gg == g]
+        d = dev[span][:, cols].max(axis=1)
+        if d.max() > 0.2:
+            onset[g] = int(np.argmax(d > 0.02 * d.max()))
+    if "arm" in onset:
+        out["onset_frames_relative_to_arm"] = {g: onset[g] - onset["arm"] for g in onset}
+    hands = [sk.roles["leftHand"], sk.roles["rightHand"]]
+
+    def wrists(anim):
+        return np.array([sk.fk_positions(anim.deltas(t), hands) for t in ts])  # (F, 2, 3)
+
+    def rms_jerk(p):
+        j = np.diff(p, n=3, axis=0) * fps ** 3
+        return np.sqrt(np.mean(np.sum(j * j, axis=-1), axis=0))
+
+    jq = rms_jerk(wrists(qa))
+    lin = animator_cls(sk, clip, quiet.model_copy(update={"interpolation": "linear"}))
+    jl = rms_jerk(wrists(lin))
+    out["wrist_rms_jerk"] = {s: {"m_per_s3": round(float(jq[i]), 3), "linear_m_per_s3": round(float(jl[i]), 3),
+                                 "ratio_to_linear": round(float(jq[i] / jl[i]), 4) if jl[i] > 0 else None}
+                             for i, s in enumerate(("left", "right"))}
+    # noise: configured peak and measured peak over the clip, degrees
+    if an.noise.active:
+        rv = np.array([an.noise.rotvec(t) for t in ts])
+        meas = np.degrees(np.abs(rv).max(axis=(0, 2)))
+        out["noise_amplitude_deg"] = {r: {"configured": round(float(a), 3), "measured_peak": round(float(m), 3)}
+                                      for r, a, m in zip(an.roles, an.noise.amp_deg, meas) if a > 0}
+    else:
+        out["noise_amplitude_deg"] = {}
+    return out
+
+
+def _write_video(frames: list[np.ndarray], path_stem: Path, fps: float) -> str:
+    import imageio.v3 as iio
+
+    mp4 = path_stem.with_suffix(".mp4")
+    try:
+        iio.imwrite(mp4, np.stack(frames), fps=fps, codec="libx264", macro_block_size=8)
+        return str(mp4)
+    except Exception:  # no ffmpeg plugin: GIF is always available via pillow
+        gif = path_stem.with_suffix(".gif")
+        iio.imwrite(gif, np.stack(frames), duration=1000.0 / fps, loop=0)
+        return str(gif)
+
+
+def run(args) -> int:
+    from pipeline.anim.clip import load_clip
+    from pipeline.anim.runtime import Animator, frame_times
+    from pipeline.anim.skeleton import BoneMapError, Skeleton
+    from pipeline.gltf_io import load
+
+    path = Path(args.file)
+    if not path.is_file():
+        raise InputError(path, None, "no such file")
+    if args.fps <= 0 or args.fps > 240:
+        raise InputError("--fps", None, f"{args.fps} out of range (0, 240]")
+    asset = load(path)
+    try:
+        sk = Skeleton.from_asset(asset, _bone_map(args))
+    except BoneMapError as e:
+        raise InputError(path, "skeleton", str(e)) from None
+    clip = load_clip(args.clip)
+    opts = _options(args)
+    try:
+        an = Animator(sk, clip, opts)
+    except ValueError as e:
+        raise InputError(args.clip, None, str(e)) from None
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    result = metrics(sk, Animator, clip, opts, args.fps, asset)
+    result["file"] = str(path)
+    ts = frame_times(an.duration, args.fps)[:: max(1, args.every)]
+    written: dict = {}
+    if not args.no_render:
+        import imageio.v3 as iio
+
+        from pipeline.render import avatar_frame, render_asset
+
+        frame = avatar_frame(asset)  # rest-pose framing: the camera never follows the pose
+        variants = [("treatment", an)]
+        if args.side_by_side:
+            variants.insert(0, ("control", Animator(sk, clip, _options(args, control=True))))
+        frames_dir = out_dir / "frames"
+        frames_dir.mkdir(exist_ok=True)
+        video_frames = []
+        t_render = time.perf_counter()
+        for i, t in enumerate(ts):
+            imgs = [render_asset(asset, view=args.view, rig=args.rig, size=args.size, local=a.local_overrides(t),
+                                 morphs=a.morphs(t) or None, frame=frame) for _, a in variants]
+            img = np.concatenate(imgs, axis=1) if len(imgs) > 1 else imgs[0]
+            iio.imwrite(frames_dir / f"{i:04d}.png", img)
+            video_frames.append(img)
+        written["frames_dir"] = str(frames_dir)
+        written["render_s_per_frame"] = round((time.perf_counter() - t_render) / max(1, len(ts)), 3)
+        if args.video:
+            written["video"] = _write_video(video_frames, out_dir / clip.name.lower(), args.fps / max(1, args.every))
+    result.update(written)
+    (out_dir / "metrics.json").write_text(json.dumps(result, indent=2))
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(f"{clip.name}: {result['frames']} frames, pose {result['runtime_us_median']:.1f} us/frame "
+              f"(per-frame IK {result['runtime_ik_per_frame_us_median']:.1f} us), IK error {result['ik_error_max_m']:.2e} m",
+              file=sys.stdout)
+    return 0
