@@ -90,7 +90,8 @@ def test_nothing_snaps(mh):
     hands = [sk.roles["leftHand"], sk.roles["rightHand"]]
     w = np.array([sk.fk_positions(an.deltas(t), hands) for t in ts])
     speed = np.linalg.norm(np.diff(w, axis=0), axis=-1) * 30
-    assert speed.max() < 2.5  # m/s
+    assert speed.max() < 4.0  # m/s: fast signing, not a teleport
+    assert np.abs(np.diff(speed, axis=0)).max() < 0.45 * speed.max()  # the speed ramps over frames, it does not jump
 
 
 def test_joint_space_interpolation_is_smoother_than_linear(mh):
