@@ -17,6 +17,7 @@ from pipeline.errors import InputError
 COMMAND_MODULES = [
     "pipeline.commands",
     "pipeline.render.cli",
+    "pipeline.anim_cli",
     "pipeline.reference.cli",
 ]
 
