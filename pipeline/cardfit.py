@@ -600,9 +600,10 @@ def _envelope_grid(phi_n: np.ndarray, s: np.ndarray, rho: np.ndarray, cols: int,
         return np.full((rows + 1, cols + 1), float(np.median(rho)))
     idx = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
     env = env[idx[0], idx[1]]
-    # light smoothing only: a wider or max filter pushes the sides of a U-shaped arch
-    # outwards (neighbouring columns there have larger radii)
-    return ndimage.gaussian_filter(env, sigma=0.6, mode="nearest")
+    # light smoothing along the arch only: a wider or max filter pushes the sides of a
+    # U-shaped arch outwards, and smoothing across rows lifts the gum rows to the
+    # crowns' radius, pushing the card's edge through the lips
+    return ndimage.gaussian_filter1d(env, sigma=0.6, axis=1, mode="nearest")
 
 
 def arch_card(
@@ -613,7 +614,7 @@ def arch_card(
     label: str,
     cols: int,
     rows: int,
-    offset: float = 0.0005,
+    offset: float = 0.0,
     margin: float = 0.05,
     ray_distance: float | None = None,
 ) -> Card:
@@ -641,7 +642,9 @@ def arch_card(
     x = env * np.sin(ph)[None, :]
     z = env * np.cos(ph)[None, :]
     g = c + x[..., None] * frame.lateral + y[..., None] * frame.up + z[..., None] * frame.forward
-    g = extend(g, margin, margin)
+    # along the arch the margin follows the curve; across it stays small, because
+    # extrapolating the gum rows outwards would push the edge through the lips
+    g = extend(g, margin, min(margin, 0.02))
     radial = g - c - ((g - c) @ frame.up)[..., None] * frame.up
     if float(np.sum(grid_normals(g) * _unit(radial))) < 0:
         g = g[:, ::-1]
@@ -649,7 +652,7 @@ def arch_card(
     return Card(label, g, faces, rd)
 
 
-def teeth_cards(P, tris, frame: FaceFrame, lower_weight, cols: int, rows: int, offset=0.0005, margin=0.05, ray_distance=None) -> list[Card]:
+def teeth_cards(P, tris, frame: FaceFrame, lower_weight, cols: int, rows: int, offset=0.0, margin=0.05, ray_distance=None) -> list[Card]:
     """Upper and lower arch cards (see :func:`arch_card`)."""
     fwd = arch_forward(P[np.unique(tris)], frame)
     frame = make_frame(frame.up, frame.lateral, fwd)

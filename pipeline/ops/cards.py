@@ -70,7 +70,9 @@ class Options(StepOptions):
     alpha_cutoff: float = Field(0.5, gt=0, lt=1, description="alphaCutoff for MASK. Default 0.5.")
     margin: float = Field(0.08, ge=0, le=0.5, description="Extra card extent on each side, as a fraction of the fitted extent, so no lash tip falls off. Default 0.08.")
     ray_distance: float | None = Field(None, gt=0, description="How far bake rays travel each way from a card, in metres. Default: from the spread of the source about each card.")
-    offset: float = Field(0.0005, ge=0, description="Teeth: distance in metres the arch card sits in front of the teeth. Default 0.0005.")
+    offset: float = Field(
+        0.0, ge=0, description="Teeth: distance in metres the arch card sits in front of the teeth's outer envelope (more can poke through the lips). Default 0."
+    )
     never_increase: bool = Field(True, description="Use fewer columns (and rows) when the cards would have as many triangles as the source. Default true.")
     shading: float | None = Field(
         None, ge=0, le=1, description="Baked relief shading in [0, 1]: colour x (1 - k + k |cos|) of ray and hit face, so gaps between teeth stay dark on a smooth card. Default: teeth 0.6, others 0."
