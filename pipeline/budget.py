@@ -132,8 +132,12 @@ def check(asset: Asset, spec: BudgetSpec, source: str = "recipe") -> list[dict]:
         if metric in limits and limits[metric] is not None:
             rows.append(_row(metric, None, limits[metric], whole[metric]))
     for name, part in parts.items():
-        subs = select(asset, part.select, part.exclude, allow_empty=part.allow_empty, source=source, place=f"budget.parts.{name}.select")
+        subs = select(asset, part.select, part.exclude, allow_empty=True, source=source, place=f"budget.parts.{name}.select")
+        merged = merged_part_triangles(asset, part.select, part.exclude, skip=subs)
+        if not subs and not merged and not part.allow_empty:
+            select(asset, part.select, part.exclude, source=source, place=f"budget.parts.{name}.select")  # raises, naming the closest
         t = totals(asset, subs)
+        t["triangles"] += merged
         for metric in LIMIT_METRICS:
             lim = getattr(part, metric)
             if lim is not None:
@@ -142,6 +146,35 @@ def check(asset: Asset, spec: BudgetSpec, source: str = "recipe") -> list[dict]:
             frac = t["triangles"] / whole["triangles"] if whole["triangles"] else 0.0
             rows.append(_row("triangles_fraction", name, part.triangles_fraction, round(frac, 4)))
     return rows
+
+
+def merged_part_triangles(asset: Asset, selectors: list[str], exclude: list[str], skip) -> int:
+    """Triangles of selected *source* parts living inside merged primitives.
+
+    ``merge`` records what it merged in ``primitive.extras["merged_from"]``
+    (``[{"name", "node_path", "first_triangle", "triangles"}]``), so part budgets
+    such as the head region still measure after draw calls were merged.
+    """
+    import re
+    from fnmatch import fnmatchcase
+
+    def hit(names: list[str], sel: str) -> bool:
+        if sel.startswith("re:"):
+            return any(re.search(sel[3:], n) for n in names)
+        if sel.startswith("material:"):
+            return False
+        return any(fnmatchcase(n, sel) for n in names)
+
+    skip_keys = {sm.key for sm in skip}
+    total = 0
+    for sm in asset.submeshes():
+        if sm.key in skip_keys:
+            continue
+        for src in asset.primitive(sm).extras.get("merged_from", []) or []:
+            names = [str(src.get("name", "")), str(src.get("node_path", ""))]
+            if any(hit(names, s) for s in selectors) and not any(hit(names, s) for s in exclude):
+                total += int(src.get("triangles", 0))
+    return total
 
 
 def _row(metric, part, limit, actual) -> dict:

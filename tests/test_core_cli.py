@@ -160,3 +160,15 @@ def test_remove_shared_mesh_instance_only():
     remove.run(a, targets, remove.Options(op="remove"), None)
     assert [s.node_path for s in a.submeshes()] == ["Box"]
     assert isinstance(a, Asset)
+
+
+def test_part_budget_counts_sources_inside_merged_primitives():
+    a = box_asset(n_boxes=2)
+    prim = a.meshes[0].primitives[0]
+    prim.extras["merged_from"] = [{"name": "Head", "node_path": "Armature/Head", "first_triangle": 0, "triangles": 8}, {"name": "Hand.L", "node_path": "Hand.L", "first_triangle": 8, "triangles": 4}]
+    spec = BudgetSpec(parts={"head": {"select": ["Head"], "triangles": 10, "triangles_fraction": 0.25}})
+    rows = {r["metric"]: r for r in check(a, spec)}
+    assert rows["triangles"]["actual"] == 8 and rows["triangles"]["ok"]
+    assert rows["triangles_fraction"]["actual"] == pytest.approx(8 / 24, abs=1e-3) and not rows["triangles_fraction"]["ok"]
+    with pytest.raises(InputError, match="matches no sub-mesh"):
+        check(a, BudgetSpec(parts={"x": {"select": ["Nothing"], "triangles": 1}}))
