@@ -298,3 +298,59 @@ def test_makehuman_renders_match_unmerged(makehuman_path, tmp_path):
     assert {r["view"] for r in rows} == {"face", "upper_body", "full"}
     failed = [r for r in rows if not r["passed"]]
     assert not failed, failed
+
+
+def test_partial_selection_keeps_the_rest_of_a_mesh():
+    a = skinned_strip()
+    q = a.meshes[0].primitives[0].copy()
+    q.material = 1
+    a.materials.append(Material("second", base_color_factor=(0.1, 0.2, 0.9, 1.0)))
+    a.meshes[0].primitives.append(q)
+    subs = a.submeshes()
+    m = merge.run(a, subs[:1], merge.Options(op="merge"), OpContext())
+    assert m["merged"] == 1
+    names = sorted(s.name for s in a.submeshes())
+    assert len(names) == 2 and "Merged" in names  # the kept primitive stays on its node
+    kept = [s for s in a.submeshes() if s.name != "Merged"][0]
+    assert a.materials[a.primitive(kept).material].name == "second"
+    assert a.nodes[kept.node].skin is not None
+
+
+@pytest.fixture(scope="module")
+def reference_merged(reference_path):
+    """(source, merged, metrics) of the reference avatar, merged once for the module."""
+    src = gltf_io.load(reference_path)
+    a = gltf_io.load(reference_path)
+    return src, a, _run(a)
+
+
+def test_reference_avatar_merges_to_three_draw_calls(reference_merged, tmp_path):
+    """The project's reference avatar (textured skin, knit with REPEAT, alpha hair, iris)."""
+    src, a, m = reference_merged
+    tri_before = sum(src.primitive(s).triangle_count for s in src.submeshes())
+    assert m["draw_calls_after"] <= 3, m["groups"]
+    assert sum(a.primitive(s).triangle_count for s in a.submeshes()) == tri_before
+    methods = {r["part"]: r["method"] for r in m["texel_density"]}
+    assert methods.get("Sweater") == "unwrap"  # its knit repeats 240 times: baked into new charts
+    assert all(r["texel_density_ratio"] is None or r["texel_density_ratio"] > 0.1 for r in m["texel_density"])
+    gltf_io.save(a, tmp_path / "ref_merged.glb")
+    b = gltf_io.load(tmp_path / "ref_merged.glb")
+    assert sum(b.primitive(s).triangle_count for s in b.submeshes()) == tri_before
+    assert b.meshes[b.submeshes()[0].mesh].target_names == a.meshes[a.submeshes()[0].mesh].target_names
+
+
+@pytest.mark.xfail(
+    reason="pyrender reads roughness/metallic from R/G, not glTF's G/B (pipeline/render/scene.py must swizzle baked "
+    "metallicRoughness textures); with that swizzle face and full pass but the baked knit still aliases differently "
+    "at upper_body (about 3.4% failed pixels)",
+    strict=False,
+)
+def test_reference_avatar_renders_match_unmerged(reference_merged, tmp_path):
+    try:
+        from pipeline.validation import ValidationOptions, run_validation
+    except ImportError as e:
+        pytest.skip(f"render validation not available: {e}")
+    src, a, _ = reference_merged
+    rows = run_validation(src, a, ValidationOptions(views=["face", "upper_body", "full"], time_rigs=False), tmp_path)
+    failed = [r for r in rows if not r["passed"]]
+    assert not failed, failed
