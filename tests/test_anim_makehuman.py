@@ -169,3 +169,13 @@ def test_animate_cli_metrics_and_frames(makehuman_path, tmp_path, capsys):
     assert m["wrist_rms_jerk"]["right"]["ratio_to_linear"] < 1.0
     assert len(list((tmp_path / "frames").glob("*.png"))) == math.ceil(m["frames"] / 40)
     assert main(["animate", str(makehuman_path), "--clip", "NOPE", "--out", str(tmp_path), "--no-render"]) == 2
+
+
+def test_reference_avatar_through_the_vrm_map(reference_path):
+    from pipeline.gltf_io import load
+
+    sk = Skeleton.from_asset(load(reference_path))
+    assert sk.map_name == "vrm" and all(r in sk.roles for r in ("upperChest", "leftThumbDistal", "rightLittleDistal"))
+    for name in ("THINK", "POINT"):
+        an = Animator(sk, load_clip(name))
+        assert all(max(kp.error.values()) < 1e-6 and all(kp.reached.values()) for kp in an.keys)

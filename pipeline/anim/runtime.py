@@ -297,7 +297,7 @@ class Animator:
         for key in self.clip.keys:
             hks = {}
             for s in SIDES:
-                hk = getattr(key, s) or prev.get(s) or HandKey(at="space", offset=(0.14 if s == "right" else -0.14, -0.08, -0.10), shape="relaxed")
+                hk = getattr(key, s) or prev.get(s) or HandKey(at="space", offset=(0.14 if s == "right" else -0.14, 0.0, -0.08), shape="relaxed")
                 prev[s] = hk
                 hks[s] = hk
                 if hk.shape is not None:
