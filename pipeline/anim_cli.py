@@ -160,6 +160,7 @@ def _write_video(frames: list[np.ndarray], path_stem: Path, fps: float) -> str:
         iio.imwrite(mp4, np.stack(frames), fps=fps, codec="libx264", macro_block_size=8)
         return str(mp4)
     except Exception:  # no ffmpeg plugin: GIF is always available via pillow
+        mp4.unlink(missing_ok=True)  # a failed writer can leave a stub behind
         gif = path_stem.with_suffix(".gif")
         iio.imwrite(gif, np.stack(frames), duration=1000.0 / fps, loop=0)
         return str(gif)
