@@ -40,11 +40,10 @@ def body_sdf(p):
 
 
 def build_body(target_tris) -> tuple[Part, dict]:
-    v, f = S.mesh_sdf(body_sdf, (-0.24, -0.01, -0.17), (0.24, 1.54, 0.25), 0.011)
-    v, f = S.simplify_to(v, f, target_tris)
+    v, f, n = S.mesh_surface(body_sdf, (-0.24, -0.01, -0.17), (0.24, 1.54, 0.25), 0.011, target_tris)
     uv = np.stack([(v[:, 0] + v[:, 2]) * 3.0, 1.0 - v[:, 1] / 1.8], axis=1)
     regions = {"spine": S.smin(torso_sdf(v), neck_sdf(v), 0.03), "leftLeg": leg_sdf(v, 1.0), "rightLeg": leg_sdf(v, -1.0)}
-    return Part("Body", "body", v, f, uv), regions
+    return Part("Body", "body", v, f, uv, normals=n), regions
 
 
 def sleeve_sdf(p, bones, tag, grow=0.0):
@@ -69,8 +68,7 @@ def build_sweater(target_tris, bones) -> tuple[Part, dict]:
         d = S.smin(r["spine"], r["leftArm"], 0.045)
         return S.smin(d, r["rightArm"], 0.045)
 
-    v, fc = S.mesh_sdf(f, (-0.58, 0.84, -0.16), (0.58, 1.45, 0.17), 0.0075)
-    v, fc = S.simplify_to(v, fc, target_tris)
+    v, fc, n = S.mesh_surface(f, (-0.58, 0.84, -0.16), (0.58, 1.45, 0.17), 0.0075, target_tris)
     regions = sweater_sdf_parts(v, bones)
     # knit UVs: around and along the torso or the nearer sleeve, far outside 0..1 (REPEAT)
     rep_u, rep_v = 10.0, 30.0
@@ -90,4 +88,4 @@ def build_sweater(target_tris, bones) -> tuple[Part, dict]:
         u = np.where(own, (ang / (2 * np.pi) + 0.5) * rep_u, u)
         vv = np.where(own, 40.0 - along * rep_v, vv)
     v2, fc2, uv2, origin = fix_seam(v, fc, np.stack([u, vv], 1), period=rep_u)
-    return Part("Sweater", "sweater", v2, fc2, uv2), {k: r[origin] for k, r in regions.items()}
+    return Part("Sweater", "sweater", v2, fc2, uv2, normals=n[origin]), {k: r[origin] for k, r in regions.items()}

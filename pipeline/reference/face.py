@@ -22,11 +22,12 @@ MORPHS = ("blink_L", "blink_R", "brow_raise", "brow_furrow", "squint")
 R_IN = EYE_RADIUS + 0.0006  # eye pocket radius
 R_OUT = R_IN + 0.0024  # outer surface of the lid shell
 LID_W = 1.02  # half-width of the aperture (rad of azimuth)
-LID_U = 0.40  # upper margin elevation at the centre (rad)
-LID_L = 0.34  # lower margin depression at the centre (rad)
+LID_U = 0.30  # upper margin elevation at the centre (rad)
+LID_L = 0.27  # lower margin depression at the centre (rad)
 LID_TILT = 0.08  # canthal tilt: outer corner higher
 MOUTH_Y = -0.0558  # head-local height of the lip seam
 SLIT = 0.0014  # half-height of the lip seam
+SQUINT = (0.18, 0.50)  # squint: fractions of the way the upper / lower lids close
 
 
 def eye_centre(side: float) -> np.ndarray:
@@ -82,8 +83,8 @@ def head_local_sdf(q):
     for s in (1.0, -1.0):
         d = S.smin(d, e(q, (s * 0.0132, -0.0325, 0.0985), (0.0074, 0.0068, 0.0078)), 0.0045)
     # lips
-    d = S.smin(d, e(q, (0, -0.0497, 0.0965), (0.0245, 0.0074, 0.0105)), 0.006)
-    d = S.smin(d, e(q, (0, -0.0622, 0.0940), (0.0215, 0.0078, 0.0105)), 0.006)
+    d = S.smin(d, e(q, (0, -0.0500, 0.0950), (0.0225, 0.0062, 0.0088)), 0.006)
+    d = S.smin(d, e(q, (0, -0.0618, 0.0925), (0.0200, 0.0068, 0.0090)), 0.006)
     # ears
     for s in (1.0, -1.0):
         rot = S.rot_y(-s * 18.0)
@@ -98,7 +99,7 @@ def head_local_sdf(q):
     # orbits, lids, eye pockets
     for s in (1.0, -1.0):
         c = eye_centre(s)
-        d = S.smax(d, -e(q, c + np.array([s * 0.001, 0.001, 0.0155]), (0.0205, 0.0148, 0.0160)), 0.006)
+        d = S.smax(d, -e(q, c + np.array([s * 0.002, 0.002, 0.0185]), (0.0225, 0.0135, 0.0160)), 0.010)
         d = S.smin(d, _lid_sdf(q, s), 0.0018)
         d = np.maximum(d, -S.sphere(q, c, R_IN))
     d = np.maximum(d, -(q[:, 1] + 0.178))  # cut under the sweater collar
@@ -164,10 +165,10 @@ def face_morphs(q):
     d[:, 1] = -0.0026 * fur
     d[:, 2] = 0.0006 * fur
     out["brow_furrow"] = d
-    sq = _lid_rotation(q, 1.0, 0.14, 0.42) + _lid_rotation(q, -1.0, 0.14, 0.42)
+    sq = _lid_rotation(q, 1.0, *SQUINT) + _lid_rotation(q, -1.0, *SQUINT)
     cheek_d = np.hypot(ax - 0.036, q[:, 1] + 0.010)
     cheek = np.exp(-((cheek_d / 0.014) ** 2)) * (1.0 - _smooth(0.02, 0.028, cheek_d)) * _smooth(0.05, 0.075, q[:, 2])
-    sq[:, 1] += 0.0022 * cheek
+    sq[:, 1] += 0.003 * cheek
     out["squint"] = sq
     return out
 
@@ -179,7 +180,7 @@ def lash_morphs(q, roots_q, side, upper):
     eu, elw = lid_margins(az)
     meet = elw + 0.22 * (eu - elw)
     tag = "blink_L" if side > 0 else "blink_R"
-    for name, uf, lf in ((tag, 1.0, 1.0), ("squint", 0.14, 0.42)):
+    for name, uf, lf in ((tag, 1.0, 1.0), ("squint", *SQUINT)):
         ang = -uf * (eu - meet) if upper else lf * (meet - elw)
         out[name] = _rotate_about_eye(q, side, ang)
     return out
@@ -189,10 +190,8 @@ def lash_morphs(q, roots_q, side, upper):
 def build_head(target_tris: int, h: float = 0.00125) -> Part:
     lo = np.array([-0.092, -0.182, -0.118])
     hi = np.array([0.092, 0.132, 0.130])
-    v, f = S.mesh_sdf(head_local_sdf, lo, hi, h)
-    v, f = S.simplify_to(v, f, target_tris)
-    p = v + HEAD_ORIGIN
-    return Part("Head", "skin", p, f, head_uv(v))
+    v, f, n = S.mesh_surface(head_local_sdf, lo, hi, h, target_tris)
+    return Part("Head", "skin", v + HEAD_ORIGIN, f, head_uv(v), normals=n)
 
 
 def head_uv(q):
@@ -295,8 +294,10 @@ def build_brows(segments=24, across=3) -> Part:
         # follow the skin's curvature: project the whole strip, not only its centre line
         v, f, uv = ribbons(c[None], width[None], side_v[None], across=across)
         v = S.project(head_local_sdf, v, offset=0.0009)
-        if s < 0:
-            f = f[:, ::-1]
+        a, b, cc = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+        fn = np.cross(b - a, cc - a)
+        if np.sum(fn * S.surface_normal(head_local_sdf, (a + b + cc) / 3)) < 0:
+            f = f[:, ::-1]  # face away from the skin
         pieces.append((v, f, uv))
     v = np.concatenate([pieces[0][0], pieces[1][0]])
     f = np.concatenate([pieces[0][1], pieces[1][1] + len(pieces[0][0])])

@@ -21,7 +21,7 @@ PART_X = 0.022  # side parting on the avatar's left
 
 def hairline(theta):
     """Head-local height of the hairline at azimuth ``theta`` (0 = front, pi = back)."""
-    return -0.062 + 0.135 * ((1 + np.cos(theta)) / 2) ** 0.55
+    return -0.062 + 0.118 * ((1 + np.cos(theta)) / 2) ** 0.55
 
 
 def _cranium_point(theta, y):

@@ -46,9 +46,7 @@ def hand_sdf(q):
 def build_hand_local(target_tris: int, h: float = 0.0013):
     lo = np.array([-0.06, -0.04, -0.055])
     hi = np.array([0.20, 0.032, 0.10])
-    v, f = S.mesh_sdf(hand_sdf, lo, hi, h)
-    v, f = S.simplify_to(v, f, target_tris)
-    return v, f
+    return S.mesh_surface(hand_sdf, lo, hi, h, target_tris)
 
 
 def region_distances(q):
@@ -61,12 +59,13 @@ def region_distances(q):
 
 def build_hands(target_tris, frames, wrists) -> list[tuple[Part, dict]]:
     """Both hands; ``frames[side]`` 3x3 hand-local -> world, ``wrists[side]`` world wrist."""
-    v, f = build_hand_local(target_tris)
+    v, f, n = build_hand_local(target_tris)
     regions = region_distances(v)
     uv = np.stack([v[:, 0] / 0.12 + 0.5, 0.5 - v[:, 2] / 0.12 + 0.5 * (v[:, 1] < 0)], axis=1) * 0.5 + np.array([0.5, 0.0])
     out = []
     for side, tag in ((1.0, "L"), (-1.0, "R")):
         p = v @ frames[side].T + wrists[side]
         faces = f if side > 0 else f[:, ::-1]
-        out.append((Part(f"Hand.{tag}", "skin", p, faces.copy(), uv.copy()), regions))
+        nw = n @ frames[side].T
+        out.append((Part(f"Hand.{tag}", "skin", p, faces.copy(), uv.copy(), normals=nw / np.linalg.norm(nw, axis=1, keepdims=True)), regions))
     return out

@@ -164,11 +164,41 @@ def largest_component(v, f):
     return v[used], remap[keep]
 
 
+def taubin(v, f, iters=6, lam=0.5, mu=-0.53):
+    """Taubin smoothing: removes marching-cubes terracing without shrinking the shape."""
+    from scipy.sparse import coo_matrix, diags
+
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e = np.concatenate([e, e[:, ::-1]])
+    A = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(len(v), len(v))).tocsr()
+    A.data[:] = 1.0
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    L = diags(1.0 / np.maximum(deg, 1)) @ A
+    v = v.copy()
+    for _ in range(iters):
+        v = v + lam * (L @ v - v)
+        v = v + mu * (L @ v - v)
+    return v
+
+
+def mesh_surface(f, lo, hi, h, target):
+    """Mesh, smooth and decimate the zero level of ``f``; snap back onto it; SDF normals.
+
+    Decimated vertices are projected back onto the true surface and shaded with the
+    field's gradient, so a 6k-triangle head still shades like the smooth surface.
+    """
+    v, faces = mesh_sdf(f, lo, hi, h)
+    v, faces = simplify_to(v, faces, target)
+    v = project(f, v, iters=2)
+    return v, faces, surface_normal(f, v)
+
+
 def simplify_to(v, f, target):
     """Decimate to ``target`` triangles with fast_simplification (deterministic)."""
     import fast_simplification
 
     if len(f) <= target:
         return v, f
-    v2, f2 = fast_simplification.simplify(np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f, dtype=np.int32), target_count=int(target), agg=5.0)
+    v = taubin(v, f)
+    v2, f2 = fast_simplification.simplify(np.ascontiguousarray(v, dtype=np.float64), np.ascontiguousarray(f, dtype=np.int32), target_count=int(target), agg=3.0)
     return largest_component(np.asarray(v2, dtype=np.float64), np.asarray(f2, dtype=np.int64))

@@ -62,15 +62,15 @@ def skin_atlas(rng, size=512) -> bytes:
     x, y = uv_to_head((uu + 0.5) / (2 * size), (vv + 0.5) / h)
     ax = np.abs(x)
     # lips: upper and lower, with a soft vermilion border; dark seam between them
-    up = _ellipse(x, y, 0.0, MOUTH_Y + 0.0060, 0.0245, 0.0062 + 0.0022 * np.cos(np.clip(x / 0.0245, -1, 1) * np.pi / 2))
-    up = np.minimum(up, _ellipse(ax, y, 0.006, MOUTH_Y + 0.0072, 0.0075, 0.0052))  # cupid's bow
-    lo = _ellipse(x, y, 0.0, MOUTH_Y - 0.0062, 0.0215, 0.0074)
+    up = _ellipse(x, y, 0.0, MOUTH_Y + 0.0052, 0.0225, 0.0050 + 0.0020 * np.cos(np.clip(x / 0.0225, -1, 1) * np.pi / 2))
+    up = np.minimum(up, _ellipse(ax, y, 0.0055, MOUTH_Y + 0.0062, 0.0070, 0.0045))  # cupid's bow
+    lo = _ellipse(x, y, 0.0, MOUTH_Y - 0.0060, 0.0200, 0.0068)
     lip = np.maximum(_soft(up, 1.0, 0.35), _soft(lo, 1.0, 0.35))
     seam = np.exp(-(((y - MOUTH_Y) / 0.0016) ** 2)) * _soft(ax / 0.026, 1.0, 0.2)
     blush = np.exp(-(((ax - 0.040) / 0.018) ** 2) - ((y + 0.022) / 0.016) ** 2)
     lids = np.exp(-(((ax - 0.032) / 0.016) ** 2) - ((y - 0.028) / 0.007) ** 2)  # warm crease shadow
     nostril = np.exp(-(((ax - 0.0066) / 0.003) ** 2) - ((y + 0.0375) / 0.0022) ** 2)
-    brow_shadow = np.exp(-(((ax - 0.033) / 0.022) ** 2) - ((y - 0.042) / 0.004) ** 2)
+    brow_shadow = np.exp(-(((ax - 0.030) / 0.012) ** 2) - ((y - 0.042) / 0.004) ** 2)
     base = col[:, :size]
     face = base * (1 - lip[..., None]) + LIP * (0.95 + 0.1 * n[:, :size, None]) * lip[..., None]
     face = face * (1 - 0.55 * seam[..., None])
@@ -141,13 +141,13 @@ def eye_texture(rng, w=256, h=256) -> bytes:
     u = (uu + 0.5) / w
     alpha = (1.0 - v) * np.pi  # angle from the front pole
     fib = value_noise(rng, (h, w), (4, 48), octaves=2)
-    iris = np.array([0.30, 0.42, 0.52]) * (0.6 + 0.6 * fib[..., None]) * (0.8 + 0.35 * (alpha / 0.48))[..., None]
-    iris = iris * (1 + 0.25 * np.exp(-(((alpha - 0.2) / 0.05) ** 2)))[..., None] * np.array([1.25, 1.1, 0.8])
+    iris = np.array([0.30, 0.40, 0.50]) * (0.6 + 0.6 * fib[..., None]) * (0.8 + 0.35 * (alpha / 0.56))[..., None]
+    iris = iris * (1 + 0.25 * np.exp(-(((alpha - 0.25) / 0.05) ** 2)))[..., None] * np.array([1.25, 1.1, 0.8])
     sclera = np.array([0.93, 0.91, 0.88]) - 0.08 * np.clip(1 - (alpha - 0.55) / 1.2, 0, 1)[..., None] * np.array([0.0, 0.5, 0.5]) * fib[..., None]
-    limbus = np.exp(-(((alpha - 0.49) / 0.03) ** 2))
-    col = np.where((alpha < 0.48)[..., None], iris, sclera)
+    limbus = np.exp(-(((alpha - 0.56) / 0.035) ** 2))
+    col = np.where((alpha < 0.56)[..., None], iris, sclera)
     col = col * (1 - 0.7 * limbus[..., None])
-    col = np.where((alpha < 0.19)[..., None], np.array([0.02, 0.02, 0.025]), col)
+    col = np.where((alpha < 0.22)[..., None], np.array([0.02, 0.02, 0.025]), col)
     _ = u
     return encode_png(np.clip(col, 0, 1))
 
@@ -162,7 +162,7 @@ def brow_texture(rng, w=256, h=64) -> bytes:
     """Short slanted hair strokes with alpha (u along the brow, v across it)."""
     vv, uu = np.mgrid[0:h, 0:w]
     a = np.zeros((h, w))
-    k = 220
+    k = 420
     cx = rng.uniform(0, w, k)
     cy = rng.uniform(0.1 * h, 0.9 * h, k)
     ln = rng.uniform(6, 14, k)
@@ -171,9 +171,9 @@ def brow_texture(rng, w=256, h=64) -> bytes:
         dx, dy = uu - cx[i], vv - cy[i]
         t = dx * np.cos(ang[i]) + dy * np.sin(ang[i])
         s = -dx * np.sin(ang[i]) + dy * np.cos(ang[i])
-        a = np.maximum(a, np.exp(-((s / 0.9) ** 2)) * (np.abs(t) < ln[i]))
+        a = np.maximum(a, np.exp(-((s / 1.8) ** 2)) * (np.abs(t) < ln[i]))
     edge = np.clip(1.0 - np.abs((vv + 0.5) / h - 0.5) * 2, 0, 1) ** 0.5
-    a = np.clip(a * 1.2, 0, 1) * edge
+    a = np.clip(a * 2.2 + 0.25, 0, 1) * np.clip(edge * 1.6, 0, 1)
     taper = np.clip(1.0 - ((uu + 0.5) / w) ** 3 * 0.6, 0, 1)
     rgb = np.broadcast_to(np.array([0.16, 0.10, 0.06]), (h, w, 3))
     return encode_png(np.concatenate([rgb, (a * taper)[..., None]], axis=2))
