@@ -559,10 +559,23 @@ def _concat(gparts: list[_Part]) -> Primitive:
         attrs[k] = np.ascontiguousarray(np.concatenate(cols, axis=0))
     tris = []
     off = 0
+    sources = []
+    first = 0
     for p in gparts:
         tris.append(p.triangles + off)
         off += len(p.attrs["POSITION"])
-    return Primitive(attributes=attrs, indices=np.concatenate(tris).reshape(-1).astype(np.uint32))
+        # what was merged, so part budgets (e.g. the head region) still measure afterwards
+        nested = p.prim.extras.get("merged_from") if p.prim is not None else None
+        if nested:  # merging an already merged primitive: keep its original parts
+            for src in nested:
+                sources.append({**src, "first_triangle": int(first + src.get("first_triangle", 0))})
+            first += len(p.triangles)
+            continue
+        sources.append({"name": p.sm.name, "node_path": p.sm.node_path, "first_triangle": int(first), "triangles": int(len(p.triangles))})
+        first += len(p.triangles)
+    prim = Primitive(attributes=attrs, indices=np.concatenate(tris).reshape(-1).astype(np.uint32))
+    prim.extras["merged_from"] = sources
+    return prim
 
 
 def _merge_targets(gparts: list[_Part], names: list[str]) -> list[dict[str, np.ndarray]]:

@@ -88,7 +88,7 @@ class _MaterialCache:
         self.cache: dict = {}
         self.pyrender = pyrender_module()
 
-    def _texture(self, ref, channels: str, alpha_cutoff: float | None = None, alpha_scale: float = 1.0):
+    def _texture(self, ref, channels: str, alpha_cutoff: float | None = None, alpha_scale: float = 1.0, metallic_roughness: bool = False):
         a = self.asset
         if ref is None or ref.index >= len(a.textures):
             return None
@@ -97,6 +97,10 @@ class _MaterialCache:
             return None
         rgba = decode_rgba(a.images[tex.source].data)
         px = np.clip(np.rint(rgba * 255.0), 0, 255).astype(np.uint8)
+        if metallic_roughness:
+            # glTF stores roughness in G and metallic in B; pyrender's shader reads them
+            # from R and G, so a glTF map would render shiny and metallic unswizzled.
+            px = np.ascontiguousarray(px[..., [1, 2, 0, 3]])
         if alpha_cutoff is not None:
             px[..., 3] = np.where(rgba[..., 3] * alpha_scale >= alpha_cutoff, 255, 0).astype(np.uint8)
         px = np.ascontiguousarray(px[..., : len(channels)]) if channels in ("RGB", "RGBA") else px
@@ -133,7 +137,7 @@ class _MaterialCache:
         else:
             kw["baseColorTexture"] = self._texture(m.base_color_texture, "RGB")
             factor[3] = 1.0
-        kw["metallicRoughnessTexture"] = self._texture(m.metallic_roughness_texture, "RGB")
+        kw["metallicRoughnessTexture"] = self._texture(m.metallic_roughness_texture, "RGB", metallic_roughness=True)
         kw["normalTexture"] = self._texture(m.normal_texture, "RGB")
         kw["occlusionTexture"] = self._texture(m.occlusion_texture, "RGB")
         kw["emissiveTexture"] = self._texture(m.emissive_texture, "RGB")
