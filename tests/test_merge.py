@@ -354,3 +354,24 @@ def test_reference_avatar_renders_match_unmerged(reference_merged, tmp_path):
     rows = run_validation(src, a, ValidationOptions(views=["face", "upper_body", "full"], time_rigs=False), tmp_path)
     failed = [r for r in rows if not r["passed"]]
     assert not failed, failed
+
+
+def test_alpha_parts_merge_as_double_sided_unless_disabled():
+    """A single-sided MASK part joins the double-sided MASK group (one draw call fewer)."""
+    from pipeline.asset import Material
+    from pipeline.ops import merge
+    from pipeline.ops.base import OpContext
+    from tests.builders import box_asset
+
+    def build():
+        a = box_asset(n_boxes=2)
+        a.materials[0] = Material(name="brow", alpha_mode="MASK", alpha_cutoff=0.5, double_sided=False)
+        a.materials[1] = Material(name="hair", alpha_mode="MASK", alpha_cutoff=0.5, double_sided=True)
+        return a
+
+    a = build()
+    merge.run(a, a.submeshes(), merge.Options(op="merge"), OpContext())
+    assert len(a.submeshes()) == 1 and a.materials[a.primitive(a.submeshes()[0]).material].double_sided
+    b = build()
+    merge.run(b, b.submeshes(), merge.Options(op="merge", alpha_double_sided=False), OpContext())
+    assert len(b.submeshes()) == 2

@@ -56,6 +56,11 @@ class Options(StepOptions):
         4.0, gt=0, description="UV area in tiles above which a repeating (wrapping) source is unwrapped with xatlas and its pattern baked, instead of boxed. Default 4."
     )
     rigid_attach: bool = Field(True, description="Weight non-skinned parts under a joint (glasses, hats) rigidly to that joint and merge them with the skinned parts. Default true.")
+    alpha_double_sided: bool = Field(
+        True,
+        description="Merge MASK and BLEND parts as double-sided: alpha parts are thin cards or shells (brows, lashes, hair) whose back faces are hidden "
+        "or wanted, so one draw call per alpha mode instead of two. Opaque parts keep their culling. Default true.",
+    )
     mesh_name: str = Field("Merged", description="Name of the merged mesh and node (the static one gets `_static`). Default `Merged`.")
 
 
@@ -188,9 +193,10 @@ def _blend_correction(attrs: dict, targets: list[dict], corr: np.ndarray) -> Non
             tg[k] = np.einsum("nij,nj->ni", mats[:, :3, :3], tg[k][:, :3].astype(np.float64)).astype(np.float32)
 
 
-def _state_key(part: _Part, skinned: bool, by_material: bool) -> tuple:
+def _state_key(part: _Part, skinned: bool, by_material: bool, alpha_double_sided: bool = False) -> tuple:
     m = part.material
-    key = (m.alpha_mode, round(float(m.alpha_cutoff), 4) if m.alpha_mode == "MASK" else None, bool(m.double_sided), skinned, tuple(sorted(m.extensions)))
+    ds = bool(m.double_sided) or (alpha_double_sided and m.alpha_mode in ("MASK", "BLEND"))
+    key = (m.alpha_mode, round(float(m.alpha_cutoff), 4) if m.alpha_mode == "MASK" else None, ds, skinned, tuple(sorted(m.extensions)))
     return key + ((part.material_index,) if by_material else ())
 
 
@@ -376,7 +382,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     # ---------------------------------------------------------------- groups
     groups: dict[tuple, list[int]] = {}
     for i, p in enumerate(parts):
-        groups.setdefault(_state_key(p, p.mode != "static", not options.atlas), []).append(i)
+        groups.setdefault(_state_key(p, p.mode != "static", not options.atlas, options.alpha_double_sided), []).append(i)
 
     # ---------------------------------------------------------------- atlases
     # one atlas per alpha mode: at deep mips a chart's texels average with its
