@@ -17,6 +17,7 @@ OP_MODULES = [
     "decimate",
     "guarded_decimate",
     "fit_budget",
+    "decimate_hidden",
     "cards",
 ]
 
