@@ -7,7 +7,9 @@ Meshes: every sub-mesh of at least ``--min-triangles`` (default 1000) of the Mak
 avatar and of the reference avatar (``assets_src/reference_avatar.glb``, when present),
 each written alone to a GLB with its POSITION, NORMAL and TEXCOORD_0 in mesh space
 (skin and morphs dropped, since the npm tools would need the whole skeleton; every
-method gets exactly this primitive).
+method gets exactly this primitive).  Large meshes: MakeHuman's Body and the reference
+Hair 1:4-subdivided twice (``pipeline.subdivide``, 16x the triangles on the same
+surface), where simplification rather than process start dominates the npm tools' time.
 
 Methods, at ratios 0.5 and 0.25
   ours        ``pipeline.decimation.decimate_primitive(prim, ratio=R, error_samples=100)``
@@ -56,8 +58,12 @@ from _common import MAKEHUMAN, REFERENCE, load_average, machine_lines, npm_bin, 
 from pipeline import gltf_io  # noqa: E402
 from pipeline.asset import Asset, Material, Mesh, Node, Primitive  # noqa: E402
 from pipeline.decimation import decimate_primitive  # noqa: E402
+from pipeline.geom_error import hausdorff  # noqa: E402
 
 RATIOS = (0.5, 0.25)
+#: sub-meshes also benchmarked 2x 1:4-subdivided (16x the triangles, same surface), where
+#: simplification rather than process start dominates the npm tools' time.
+LARGE = {"MakeHuman": ("Body",), "reference": ("Hair",)}
 KEEP = ("POSITION", "NORMAL", "TEXCOORD_0")
 #: gltf-transform writes interleaved vertex buffers by default; pipeline.gltf_io (at the
 #: time of writing) fails on a strided accessor that ends at the end of its buffer, so
@@ -76,8 +82,11 @@ def standalone(prim: Primitive, name: str) -> Asset:
     return a
 
 
-def meshes(min_tris: int, only: str | None) -> list[tuple[str, str, Primitive]]:
-    out = []
+def meshes(min_tris: int, only: str | None, large: bool) -> list[tuple[str, str, str, Primitive]]:
+    """(group, avatar, name, primitive) for every benchmarked mesh."""
+    from pipeline.subdivide import subdivide_primitive
+
+    out, big = [], []
     for label, path in (("MakeHuman", MAKEHUMAN), ("reference", REFERENCE)):
         if not path.is_file():
             print(f"note: {label} avatar not found at {path}; skipped")
@@ -91,8 +100,10 @@ def meshes(min_tris: int, only: str | None) -> list[tuple[str, str, Primitive]]:
             if only and not fnmatchcase(sm.name, only):
                 continue
             seen.add((sm.mesh, sm.primitive))
-            out.append((label, sm.name, prim))
-    return out
+            out.append(("sub-meshes", label, sm.name, prim))
+            if large and sm.name in LARGE.get(label, ()):
+                big.append(("large", label, f"{sm.name} x16", subdivide_primitive(prim, 2)))
+    return out + big
 
 
 def timed(cmd: list[str], repeats: int, out: Path) -> tuple[float, str]:
@@ -110,12 +121,25 @@ def timed(cmd: list[str], repeats: int, out: Path) -> tuple[float, str]:
     return best, ""
 
 
+NOISE_S = 0.02
+
+
+def comparable(a: int, b: int) -> bool:
+    """Errors compare only at about the same triangle count (within 10%)."""
+    return abs(a - b) <= 0.1 * max(a, b)
+
+
 def tri_count(asset: Asset) -> int:
     return sum(asset.primitive(sm).triangle_count for sm in asset.submeshes())
 
 
-def fmt_row(method: str, tris: int, n_in: int, secs: float, net: float | None, err: dict) -> str:
-    net_s = f"{net:>8.3f}" if net is not None else f"{'':>8}"
+def net_ok(r: dict) -> bool:
+    """A net time is signal only when it clearly exceeds the floor's run-to-run noise."""
+    return r["net"] >= max(NOISE_S, 0.1 * r["floor"])
+
+
+def fmt_row(method: str, tris: int, n_in: int, secs: float, r: dict | None, err: dict) -> str:
+    net_s = f"{'':>8}" if r is None else (f"{r['net']:>8.3f}" if net_ok(r) else f"{'~0':>8}")
     return f"    {method:<12}{tris:>9,}{tris / n_in:>7.3f}{secs:>9.3f}{net_s}{err['mean_rel']:>12.6f}{err['max_rel']:>11.5f}"
 
 
@@ -124,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3, help="runs per method; the fastest is reported (default 3)")
     ap.add_argument("--min-triangles", type=int, default=1000, help="smallest sub-mesh benchmarked (default 1000)")
     ap.add_argument("--only", help="glob on sub-mesh names (e.g. 'Hair*')")
+    ap.add_argument("--no-large", action="store_true", help="skip the 16x-subdivided large meshes")
     ap.add_argument("--samples", type=int, default=20000, help="Hausdorff samples per side (default 20000)")
     args = ap.parse_args(argv)
 
@@ -140,11 +165,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"error: symmetric sampled Hausdorff vs the source sub-mesh ({args.samples} samples + vertices per side, exact distances), / bbox diagonal")
     print()
 
-    todo = meshes(args.min_triangles, args.only)
+    todo = meshes(args.min_triangles, args.only, not args.no_large)
     summary: dict[tuple[float, str], dict] = {}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        for label, name, prim in todo:
+        for group, label, name, prim in todo:
             src_asset = standalone(prim, name)
             src = tmp / "in.glb"
             gltf_io.save(src_asset, src)
@@ -169,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
                     t0 = time.perf_counter()
                     res, _info = decimate_primitive(p_in, ratio=ratio, error_samples=100)
                     best = min(best, time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                hausdorff(p_in.positions, p_in.triangles().astype(np.int64), res.positions, res.triangles().astype(np.int64), samples=100, seed=0)
+                own_err = time.perf_counter() - t0  # the same estimate the kernel makes inside
                 ours_asset = standalone(res, name)
                 rows["ours"] = {"tris": res.triangle_count, "secs": best, "net": best, "err": surface_error(ref, surface(ours_asset), args.samples)}
                 tools = []
@@ -183,15 +211,16 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"    {method:<12}failed: {why}")
                         continue
                     res_asset = gltf_io.load(out)
-                    rows[method] = {"tris": tri_count(res_asset), "secs": secs, "net": max(secs - floor[fkey], 1e-4),
+                    rows[method] = {"tris": tri_count(res_asset), "secs": secs, "net": secs - floor[fkey], "floor": floor[fkey],
                                     "err": surface_error(ref, surface(res_asset), args.samples)}
                 for method, r in rows.items():
-                    print(fmt_row(method, r["tris"], n_in, r["secs"], None if method == "ours" else r["net"], r["err"]))
-                    s = summary.setdefault((ratio, method), {"tris_in": 0, "tris": 0, "secs": 0.0, "net": 0.0, "mean": [], "max": [], "t_ratio": [], "t_ratio_net": []})
+                    print(fmt_row(method, r["tris"], n_in, r["secs"], None if method == "ours" else r, r["err"]))
+                    s = summary.setdefault((group, ratio, method), {"tris_in": 0, "tris": 0, "secs": 0.0, "net": 0.0, "mean": [], "max": [], "ours_secs": 0.0})
                     s["tris_in"] += n_in
                     s["tris"] += r["tris"]
                     s["secs"] += r["secs"]
-                    s["net"] += r["net"]
+                    s["net"] += r["net"] if method != "ours" else r["secs"]
+                    s["ours_secs"] += best
                     s["mean"].append(r["err"]["mean_rel"])
                     s["max"].append(r["err"]["max_rel"])
                 o = rows["ours"]
@@ -199,33 +228,35 @@ def main(argv: list[str] | None = None) -> int:
                 for method, r in rows.items():
                     if method == "ours":
                         continue
-                    t_ratio, t_net = o["secs"] / r["secs"], o["secs"] / r["net"]
-                    summary[(ratio, method)]["t_ratio"].append(t_ratio)
-                    summary[(ratio, method)]["t_ratio_net"].append(t_net)
-                    parts.append(
-                        f"vs {method}: time {t_ratio:.2f}x (net {t_net:.2f}x), "
-                        f"mean err {o['err']['mean_rel'] / max(r['err']['mean_rel'], 1e-12):.2f}x, "
-                        f"max err {o['err']['max_rel'] / max(r['err']['max_rel'], 1e-12):.2f}x, "
-                        f"tris {o['tris'] / max(r['tris'], 1):.2f}x"
-                    )
+                    txt = f"vs {method}: time {o['secs'] / r['secs']:.2f}x"
+                    txt += f" (net {o['secs'] / r['net']:.2f}x)" if net_ok(r) else " (net: within start-up noise)"
+                    if comparable(o["tris"], r["tris"]):
+                        summary[(group, ratio, method)].setdefault("err_ratio_mean", []).append(o["err"]["mean_rel"] / max(r["err"]["mean_rel"], 1e-12))
+                        summary[(group, ratio, method)].setdefault("err_ratio_max", []).append(o["err"]["max_rel"] / max(r["err"]["max_rel"], 1e-12))
+                        txt += (f", mean err {o['err']['mean_rel'] / max(r['err']['mean_rel'], 1e-12):.2f}x"
+                                f", max err {o['err']['max_rel'] / max(r['err']['max_rel'], 1e-12):.2f}x")
+                    else:
+                        txt += ", errors not comparable (different triangle counts)"
+                    parts.append(txt + f", tris {o['tris'] / max(r['tris'], 1):.2f}x")
                 print("    ours/tool: " + "\n               ".join(parts))
+                print(f"    (ours' time includes its own error estimate, about {own_err:.3f}s of {o['secs']:.3f}s)")
             print()
 
-    print("Summary (sums over all meshes; error ratios are medians of per-mesh ratios; ours/tool < 1 means ours is faster or more accurate)")
-    print(f"  {'ratio':<6}{'method':<12}{'tris in':>9}{'tris out':>9}{'kept':>7}{'total s':>9}{'net s':>8}{'med hd mean':>13}{'med hd max':>12}"
-          f"{'ours/tool time':>16}{'(net)':>8}{'mean err':>10}{'max err':>9}")
-    for ratio in RATIOS:
-        ours = summary.get((ratio, "ours"))
-        for (r, method), s in summary.items():
-            if r != ratio:
-                continue
-            line = (f"  {ratio:<6}{method:<12}{s['tris_in']:>9,}{s['tris']:>9,}{s['tris'] / s['tris_in']:>7.3f}{s['secs']:>9.2f}"
-                    f"{(s['net'] if method != 'ours' else s['secs']):>8.2f}{np.median(s['mean']):>13.6f}{np.median(s['max']):>12.5f}")
-            if method != "ours" and ours:
-                em = np.median(np.array(ours["mean"]) / np.maximum(s["mean"], 1e-12))
-                ex = np.median(np.array(ours["max"]) / np.maximum(s["max"], 1e-12))
-                line += f"{ours['secs'] / s['secs']:>15.2f}x{ours['secs'] / s['net']:>7.2f}x{em:>9.2f}x{ex:>8.2f}x"
-            print(line)
+    print("Summary per group: sums over its meshes; 'ours/tool time' = ours' summed time / the tool's summed total (and net)")
+    print("time; error ratios are medians over the meshes where both kept about the same triangles (n = how many);")
+    print("below 1 means ours is faster / more accurate.")
+    print(f"  {'group':<11}{'ratio':<6}{'method':<12}{'tris in':>10}{'tris out':>10}{'kept':>7}{'total s':>9}{'net s':>8}{'med hd mean':>13}{'med hd max':>12}"
+          f"{'ours/tool time':>16}{'(net)':>8}{'mean err':>10}{'max err':>9}{'n':>4}")
+    for (group, ratio, method), s in summary.items():
+        line = (f"  {group:<11}{ratio:<6}{method:<12}{s['tris_in']:>10,}{s['tris']:>10,}{s['tris'] / s['tris_in']:>7.3f}{s['secs']:>9.2f}"
+                f"{s['net']:>8.2f}{np.median(s['mean']):>13.6f}{np.median(s['max']):>12.5f}")
+        if method != "ours":
+            line += f"{s['ours_secs'] / s['secs']:>15.2f}x{s['ours_secs'] / max(s['net'], 1e-9):>7.2f}x"
+            em, ex = s.get("err_ratio_mean", []), s.get("err_ratio_max", [])
+            line += f"{np.median(em):>9.2f}x{np.median(ex):>8.2f}x{len(em):>4}" if em else f"{'n/a':>10}{'n/a':>9}{0:>4}"
+        print(line)
+    print("Note: the large meshes are midpoint-subdivided, so 15 of every 16 vertices are coplanar with zero quadric error;")
+    print("meshoptimizer (gltfpack, gltf-transform) undoes such a subdivision almost exactly, fast-simplification does not.")
     print(f"load average at the end: {load_average()}")
     return 0
 
