@@ -5,6 +5,16 @@ parting, back from the hairline, down under gravity) and kept a little above the
 skin by projecting onto an offset of the head SDF; higher roots lie on outer layers.
 Long, gently curved ribbons ending in tapered tips give the silhouette the paper's
 Fig. 7 is about: careless decimation turns their smooth profile jagged.
+
+Why it is tessellated the way offline hair is (more than its shape needs): the paper's
+lesson is that a *careful* decimation removes most of the hair's polygons without
+changing its outline while a careless one spoils the profile.  So the strand paths are
+integrated coarsely and resampled as smooth cubic splines, the 50 clumps are wide
+(4 quads across, bent around the skull) and the scalp cap is a dense smooth dome: with
+open borders (the strand outlines) locked, interior and along-strand vertices collapse
+almost for free, and ``guarded_decimate`` with its default guard keeps about 36%
+(8,128 -> ~2,950 triangles), while the unlocked 25% cut moves the profile outline by
+~60 px at 512 px.  Faces are wound outwards so front faces are the outside of the hairdo.
 """
 
 from __future__ import annotations
@@ -31,6 +41,7 @@ def _cranium_point(theta, y):
 
 
 def build_cap(n_theta=48, n_t=12, offset=0.0028):
+    """Scalp cap from the crown to the hairline: a crown fan and ``n_t - 1`` rings of quads."""
     theta = 2 * np.pi * np.arange(n_theta) / n_theta
     top = 0.034 + 0.088
     t = np.linspace(0, 1, n_t + 1)[1:]
@@ -62,8 +73,30 @@ def comb(p, n, root):
     return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-9)
 
 
-def build_hair(rng, n_ribbons=146, seg=13) -> Part:
-    cap_v, cap_f, cap_uv = build_cap()
+def _resample(paths, m):
+    """Resample ``(k, c, 3)`` coarse strand paths to ``m`` points by a cubic spline in arc length."""
+    from scipy.interpolate import CubicSpline
+
+    seglen = np.linalg.norm(np.diff(paths, axis=1), axis=2)
+    s = np.concatenate([np.zeros((len(paths), 1)), np.cumsum(seglen, axis=1)], axis=1)
+    s /= s[:, -1:]
+    t = np.linspace(0.0, 1.0, m)
+    out = np.empty((len(paths), m, 3))
+    for i in range(len(paths)):  # one spline per strand (k ~ 60), not per vertex
+        out[i] = CubicSpline(s[i], paths[i], axis=0, bc_type="natural")(t)
+    return out
+
+
+def build_hair(rng, n_ribbons=50, seg=17, across=4, coarse=13, width=0.055, cap=(64, 14), cup_depth=0.0022, conform=True) -> Part:
+    """The Hair part: cap plus ``n_ribbons`` clumps of ``seg`` rows by ``across`` quads.
+
+    ``coarse`` comb-integration steps give each strand path, resampled smoothly to
+    ``seg`` rows; ``width`` is the mean clump width at the root (m); ``cap`` is the scalp
+    cap's (azimuth, ring) resolution; ``cup_depth`` lifts the middle of each clump (m);
+    ``conform`` bends clumps around the skull across their width.  Triangles:
+    ``cap[0] * (2 * cap[1] - 1) + n_ribbons * 2 * across * (seg - 1)``.
+    """
+    cap_v, cap_f, cap_uv = build_cap(*cap)
     # roots: stratified over azimuth and height inside the hairline
     k = n_ribbons
     theta = (np.arange(k) * 2.39996323) % (2 * np.pi)  # golden-angle spiral
@@ -75,32 +108,41 @@ def build_hair(rng, n_ribbons=146, seg=13) -> Part:
     layer = 0.0035 + 0.0075 * (1 - rank / (k - 1))  # higher roots on the outside
     length = (0.11 + 0.05 * np.clip(roots[:, 1] / 0.1, 0, 1)) * rng.uniform(0.85, 1.1, k)
     length *= 0.75 + 0.25 * np.clip((np.cos(theta) + 1) / 2 + 0.3, 0, 1)
-    step = length / (seg - 1)
+    step = length / (coarse - 1)
     paths = [roots]
     p = roots.copy()
-    for s in range(1, seg):
+    for s in range(1, coarse):
         n = S.surface_normal(head_local_sdf, p)
         d = comb(p, n, roots)
         p = p + d * step[:, None]
-        off = layer + 0.0025 * (s / (seg - 1)) ** 2
+        off = layer + 0.0025 * (s / (coarse - 1)) ** 2
         p = S.project(head_local_sdf, p, offset=off, iters=2)
         paths.append(p)
-    paths = np.stack(paths, axis=1)  # (k, seg, 3)
+    paths = _resample(np.stack(paths, axis=1), seg)  # (k, seg, 3), smooth along the strand
     nrm = S.surface_normal(head_local_sdf, paths.reshape(-1, 3)).reshape(paths.shape)
     tan = np.gradient(paths, axis=1)
     tan /= np.maximum(np.linalg.norm(tan, axis=2, keepdims=True), 1e-9)
     side = np.cross(tan, nrm)
     side /= np.maximum(np.linalg.norm(side, axis=2, keepdims=True), 1e-9)
     tv = np.linspace(0, 1, seg)[None, :]
-    width = (0.021 * rng.uniform(0.8, 1.2, k))[:, None] * (1.0 - 0.7 * tv**1.5)
+    wid = (width * rng.uniform(0.8, 1.2, k))[:, None] * (1.0 - 0.7 * tv**1.5)
     # tips flick outwards a little
     paths = paths + nrm * (0.004 * tv**3)[..., None]
-    cup = nrm * (0.0022 * (1 - tv))[..., None]
-    v, f, uv = ribbons(paths, width, side, across=2, cup=cup)
+    cup = nrm * (cup_depth * (1 - tv))[..., None]
+    v, f, uv = ribbons(paths, wid, side, across=across, cup=cup)
+    if conform:
+        # bend each ribbon across its width around the skull: every vertex keeps its
+        # ribbon's height above the skin (plus the cup), so wide clumps hug the head
+        # instead of standing off it as flat cards
+        w = across + 1
+        acr = np.linspace(-1.0, 1.0, w)
+        base = (layer[:, None] + 0.0025 * tv**2 + 0.004 * tv**3)[:, :, None] + cup_depth * (1 - tv)[:, :, None] * (1 - acr**2)[None, None, :]
+        v = S.project(head_local_sdf, v, offset=np.broadcast_to(base, (k, seg, w)).reshape(-1), iters=3)
     # each ribbon samples its own slice of the strand texture
-    u0 = np.repeat(rng.uniform(0, 0.6, k), seg * 3)
+    u0 = np.repeat(rng.uniform(0, 0.6, k), seg * (across + 1))
     uv = np.stack([u0 + 0.4 * uv[:, 0], uv[:, 1]], axis=1)
     allv = np.concatenate([cap_v, v])
-    allf = np.concatenate([cap_f, f + len(cap_v)])
+    # wind every face outwards (away from the skull), so front faces are what a viewer sees
+    allf = np.concatenate([cap_f, f + len(cap_v)])[:, ::-1]
     alluv = np.concatenate([cap_uv, uv])
     return Part("Hair", "hair", allv + HEAD_ORIGIN, allf, alluv)
