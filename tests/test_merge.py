@@ -102,6 +102,7 @@ def test_mixed_skinned_rigid_and_static_parts_keep_their_motion():
 
 
 def test_render_states_one_draw_call_each():
+    """With alpha_double_sided off, every (alpha, cutoff, sidedness) state is its own draw."""
     a = skinned_strip()
     specs = [("OPAQUE", 0.5, False), ("OPAQUE", 0.5, False), ("BLEND", 0.5, False), ("MASK", 0.5, False), ("MASK", 0.3, False), ("OPAQUE", 0.5, True)]
     a.materials = [Material(f"m{k}", base_color_factor=(0.1 * k, 0.5, 0.5, 0.8), alpha_mode=am, alpha_cutoff=c, double_sided=ds) for k, (am, c, ds) in enumerate(specs)]
@@ -112,7 +113,7 @@ def test_render_states_one_draw_call_each():
         q.material = k
         q.attributes["POSITION"] = q.attributes["POSITION"] + np.float32(k)
         a.meshes[0].primitives.append(q)
-    m = _run(a)
+    m = _run(a, alpha_double_sided=False)
     assert m["draw_calls_before"] == 6 and m["draw_calls_after"] == 5
     mats = [a.materials[a.primitive(s).material] for s in a.submeshes()]
     assert sorted((x.alpha_mode, x.alpha_cutoff if x.alpha_mode == "MASK" else None, x.double_sided) for x in mats) == sorted(

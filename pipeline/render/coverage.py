@@ -38,7 +38,9 @@ def coverage(asset: Asset, views: list[str], size: int = 256, subs: list[SubMesh
             meshes.append(None)
             continue
         pos, _ = posed_vertices(asset, sm, world, None)
-        mesh = pyrender.Mesh([pyrender.Primitive(positions=pos.astype(np.float32), indices=tris.astype(np.uint32), material=mat)])
+        # both windings: pyrender's depth-only pass culls back faces whatever the material says
+        both = np.concatenate([tris, tris[:, ::-1]]).astype(np.uint32)
+        mesh = pyrender.Mesh([pyrender.Primitive(positions=pos.astype(np.float32), indices=both, material=mat)])
         scene.add(mesh)
         meshes.append(mesh)
     out: dict[str, dict[str, int]] = {}

@@ -71,8 +71,11 @@ def render_silhouettes(
     centre = 0.5 * (lo + hi)
     diag = float(np.linalg.norm(hi - lo)) or 1.0
     mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=(1.0, 1.0, 1.0, 1.0), doubleSided=True, alphaMode="OPAQUE")
+    # pyrender's depth-only pass always culls back faces (it ignores doubleSided), so
+    # each triangle is drawn in both windings: a silhouette covers every face, whichever
+    # way it points (open hair cards otherwise flicker in and out as collapses tilt them).
     pm = [
-        None if len(t) == 0 else pyrender.Mesh([pyrender.Primitive(positions=np.asarray(p, dtype=np.float32), indices=np.asarray(t, dtype=np.uint32).reshape(-1, 3), material=mat)])
+        None if len(t) == 0 else pyrender.Mesh([pyrender.Primitive(positions=np.asarray(p, dtype=np.float32), indices=_both_windings(t), material=mat)])
         for p, t in meshes
     ]
     r = offscreen(resolution, resolution)
@@ -96,6 +99,11 @@ def render_silhouettes(
             masks[k] = np.asarray(depth) > 0
         out[v] = masks
     return out
+
+
+def _both_windings(t) -> np.ndarray:
+    t = np.asarray(t, dtype=np.uint32).reshape(-1, 3)
+    return np.ascontiguousarray(np.concatenate([t, t[:, ::-1]]))
 
 
 def boundary(mask: np.ndarray) -> np.ndarray:
