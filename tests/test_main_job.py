@@ -1,0 +1,60 @@
+"""The main job end to end: recipes/realtime.toml on the reference avatar (issue 9).
+
+One run (about a minute here) checks the numbers the README promises and that the
+output is valid glTF for the Khronos validator.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from pipeline import gltf_io
+from pipeline.runner import run_recipe
+from pipeline.stats import totals
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def main_job(reference_path, tmp_path_factory):
+    out = tmp_path_factory.mktemp("main_job")
+    code, report, out_dir = run_recipe(REPO / "recipes" / "realtime.toml", out, quiet=True, progress=False)
+    return code, report, out_dir
+
+
+def test_exit_0_with_every_budget_and_validation_passing(main_job):
+    code, report, out_dir = main_job
+    failed = [r for r in report["budget"] if not r["ok"]] + [r for r in report["validation"] if not r["passed"]]
+    assert code == 0 and report["passed"], failed
+    assert (out_dir / "report.json").is_file() and (out_dir / "report.html").is_file()
+    assert json.loads((out_dir / "report.json").read_text())["passed"] is True
+    views = {(r["view"], r["pose"]) for r in report["validation"]}
+    assert {v for v, _ in views} == {"face", "upper_body", "profile_left"}
+    assert len({p for _, p in views}) >= 4  # rest plus sign poses
+
+
+def test_paper_numbers(main_job):
+    _, report, out_dir = main_job
+    rows = {(r["metric"], r["part"]): r["actual"] for r in report["budget"]}
+    assert rows[("triangles_fraction", "head_region")] <= 0.30
+    assert rows[("triangles", "eyelashes")] <= 700
+    assert rows[("triangles", "teeth")] <= 500
+    out = gltf_io.load(out_dir / "reference_realtime.glb")
+    t = totals(out)
+    assert t["draw_calls"] <= 3
+    assert t["triangles"] == report["output"]["triangles"] < report["input"]["triangles"] / 2
+    assert t["bones"] == report["input"]["bones"]
+    assert t["morph_targets"] == 5  # blink_L, blink_R, brow_raise, brow_furrow, squint survive
+
+
+def test_output_passes_khronos_validator(main_job):
+    from pipeline.khronos import ValidatorUnavailable, validate
+
+    _, _, out_dir = main_job
+    try:
+        rep = validate(out_dir / "reference_realtime.glb")
+    except ValidatorUnavailable as e:
+        pytest.skip(f"Khronos glTF validator unavailable: {e}")
+    errors = [m for m in rep["messages"] if m["severity"] == 0]
+    assert rep["numErrors"] == 0, errors[:5]
