@@ -75,6 +75,10 @@ class ValidationOptions(BaseModel):
         default_factory=lambda: ["rest"],
         description="Poses: 'rest' (the bind pose), morph weights 'blink_L=1,blink_R=1', or named sign poses 'THINK@0.5'. Default ['rest'].",
     )
+    bone_map: dict[str, str] | None = Field(
+        None,
+        description="Humanoid role -> node name for skeletons whose names the built-in VRM/MakeHuman/Mixamo maps miss, e.g. {leftHand = 'L_wrist'}. Default: detected.",
+    )
     regions: list[Literal["image", "eyes", "mouth"]] = Field(
         default_factory=lambda: list(REGIONS),
         description="Regions scored per view: the whole image and eye/mouth masks projected from the skeleton. Default all.",
@@ -123,7 +127,7 @@ def _morph_names(asset: Asset) -> set[str]:
     return {n for m in asset.meshes for n in (m.target_names or [])}
 
 
-def resolve_pose_spec(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses", strict: bool = True):
+def resolve_pose_spec(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses", strict: bool = True, bone_map: dict | None = None):
     """``(world matrices or None, morph weights or None)`` for a pose spec.
 
     ``strict=False`` is used on the *output* of a recipe: a morph it lost is a fidelity
@@ -155,7 +159,7 @@ def resolve_pose_spec(asset: Asset, spec: str, *, source: str = "recipe", place:
     except ImportError:
         raise InputError(source, place, f"pose {spec!r}: named sign poses need pipeline.anim.poses, which this build lacks") from None
     try:
-        local, morphs = resolve_pose(asset, spec)
+        local, morphs = resolve_pose(asset, spec, bone_map=bone_map)
     except (KeyError, ValueError) as e:
         raise InputError(source, place, f"pose {spec!r}: {e.args[0] if e.args else e}") from None
     world = asset.world_matrices(local) if local else None
@@ -187,8 +191,8 @@ def run_validation(source: Asset, output: Asset, options: ValidationOptions, out
     rows: list[dict] = []
     for pi, pose in enumerate(options.poses):
         place = f"validation.poses[{pi}]"
-        w_src, m_src = resolve_pose_spec(source, pose, place=place)
-        w_out, m_out = resolve_pose_spec(output, pose, place=place, strict=False)
+        w_src, m_src = resolve_pose_spec(source, pose, place=place, bone_map=options.bone_map)
+        w_out, m_out = resolve_pose_spec(output, pose, place=place, strict=False, bone_map=options.bone_map)
         frame = avatar_frame(source, w_src if w_src is not None else source.world_matrices(), m_src)
         kw = {"rig": options.rig, "size": options.size, "supersample": options.supersample, "frame": frame}
         before = render_views(source, options.views, world=w_src, morphs=m_src, **kw)
@@ -227,7 +231,7 @@ def run_validation(source: Asset, output: Asset, options: ValidationOptions, out
                     row["warning"] = f"output lacks morph targets {', '.join(lost)}"
                 rows.append(row)
     if options.time_rigs:
-        w0 = resolve_pose_spec(source, options.poses[0], place="validation.poses[0]")[0] if options.poses else None
+        w0 = resolve_pose_spec(source, options.poses[0], place="validation.poses[0]", bone_map=options.bone_map)[0] if options.poses else None
         frame = avatar_frame(source, w0 if w0 is not None else source.world_matrices())
         timings = [time_rig(source, rig, view="upper_body", size=options.size, frames=options.timing_frames, world=w0, frame=frame) for rig in RIGS]
         (vdir / "rig_timings.json").write_text(json.dumps(timings, indent=2) + "\n")

@@ -146,3 +146,19 @@ def test_reference_avatar_poses_and_lashes(reference_path, tmp_path):
     assert not eyes["rest"]["passed"], "17k-triangle lashes gone must show in the eye region"
     same = run_validation(src, copy.deepcopy(src), opts.model_copy(update={"poses": ["blink_L=1,blink_R=1", "THINK"]}), tmp_path / "same")
     assert all(r["passed"] and r["flip_mean"] == 0 for r in same)
+
+
+def test_bone_map_reaches_sign_poses(makehuman_path):
+    """A renamed wrist breaks the built-in map; `bone_map` in [validation] repairs it."""
+    from pipeline import gltf_io
+    from pipeline.errors import InputError
+    from pipeline.validation import ValidationOptions, resolve_pose_spec
+
+    a = gltf_io.load(makehuman_path)
+    a.nodes[a.node_index("wrist.L")].name = "L_wrist_custom"
+    a.nodes[a.node_index("wrist.R")].name = "R_wrist_custom"
+    with pytest.raises(InputError):
+        resolve_pose_spec(a, "THINK@0.5")
+    opts = ValidationOptions(views=["face"], poses=["THINK@0.5"], bone_map={"leftHand": "L_wrist_custom", "rightHand": "R_wrist_custom"})
+    world, _ = resolve_pose_spec(a, "THINK@0.5", bone_map=opts.bone_map)
+    assert world is not None and world.shape == (len(a.nodes), 4, 4)
