@@ -30,7 +30,23 @@ def _summary_line(label: str, t: dict) -> str:
 
 
 def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool = True) -> tuple[int, dict, Path]:
-    """Run a recipe; returns (exit code, report dict, output folder)."""
+    """Run a recipe; returns (exit code, report dict, output folder).
+
+    Ops and validation write their images into a private staging folder outside the
+    output folder; it is copied in only once everything succeeded and removed whatever
+    happens, so an error leaves the output folder as it was.
+    """
+    import shutil
+    import tempfile
+
+    staging = Path(tempfile.mkdtemp(prefix="avatar-pipeline-run-"))
+    try:
+        return _run(recipe_path, out_dir, staging, quiet=quiet, progress=progress)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) -> tuple[int, dict, Path]:
     recipe_path = Path(recipe_path)
     src = str(recipe_path)
     rec, base = load_recipe(recipe_path)
@@ -46,7 +62,6 @@ def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool
     steps = []
     log = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
     log(_summary_line("input:", report["input"]))
-    staging = out_dir / ".staging"
     ctx = OpContext(recipe_path=recipe_path.resolve(), out_dir=staging, seed=rec.seed, source=source_asset, recipe=rec)
     from pipeline.progress import step_progress
 
@@ -109,9 +124,6 @@ def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool
                 dest = out_dir / f.relative_to(staging)
                 gltf_io.atomic_write(dest, f.read_bytes())
                 f.unlink()
-        for d in sorted((p for p in staging.rglob("*") if p.is_dir()), reverse=True):
-            d.rmdir()
-        staging.rmdir()
     gltf_io.atomic_write(out_dir / "report.json", (json.dumps(report, indent=2, default=_json_default) + "\n").encode())
     try:
         from pipeline.report_html import write_html

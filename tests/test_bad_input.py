@@ -182,3 +182,15 @@ def test_refuses_to_overwrite_input(good_glb, capsys):
     assert main(["run", str(r), "--no-progress"]) == 2
     assert "overwrite" in capsys.readouterr().err
     assert good_glb.read_bytes() == before
+
+
+def test_failing_step_leaves_no_output(tmp_path, capsys):
+    from tests.builders import box_asset
+
+    gltf_io.save(box_asset(n_boxes=2), tmp_path / "in.glb")
+    r = tmp_path / "r.toml"
+    r.write_text('input = "in.glb"\n[[steps]]\nop = "fit_budget"\nselect = ["Box0"]\ntriangles = 5\nviews = []\n')
+    assert main(["run", str(r), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "steps[0] (fit_budget)" in err and "fit_budget:" in err
+    assert not (tmp_path / "out").exists()
