@@ -9,7 +9,7 @@ exponent log(time ratio) / log(size ratio) (1 = linear, < 1 = better than linear
 How: the recipe (default ``recipes/realtime.toml``) is copied to a temporary folder with
 ``input`` pointing at the subdivided GLB, ``out_dir`` at a temporary folder and its
 ``[validation]`` section dropped (render validation costs the same at every size;
-``--with-validation`` keeps it), then run with
+``--with-validation`` keeps it), then run (``--repeats`` times, fastest kept) with
 ``pipeline.runner.run_recipe(recipe, out_dir, quiet=True, progress=False)``.  When the
 recipe file does not exist a built-in minimal recipe over the reference avatar (or the
 MakeHuman one) is used instead, and the output says so.
@@ -176,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--recipe", type=Path, default=DEFAULT_RECIPE, help="recipe to time (default recipes/realtime.toml)")
     ap.add_argument("--select", default="Hair*,Eyelash*", help="comma-separated selectors of the parts to subdivide (default 'Hair*,Eyelash*')")
     ap.add_argument("--levels", default="0,1,2", help="subdivision levels (default 0,1,2 = 1x, 4x, 16x)")
+    ap.add_argument("--repeats", type=int, default=2, help="runs per level; the fastest total and each step's fastest time are kept (default 2)")
     ap.add_argument("--with-validation", action="store_true", help="keep the recipe's [validation] section")
     args = ap.parse_args(argv)
     selectors = [s.strip() for s in args.select.split(",") if s.strip()]
@@ -216,13 +217,17 @@ def main(argv: list[str] | None = None) -> int:
             out_dir = tmp / f"out{lv}"
             rpath = tmp / f"recipe{lv}.toml"
             rpath.write_text(rewrite_recipe(text, glb, out_dir, args.with_validation), encoding="utf-8")
-            t0 = time.perf_counter()
-            code, report, _ = run_recipe(rpath, out_dir, quiet=True, progress=False)
-            total = time.perf_counter() - t0
+            total, step_secs = math.inf, None
+            for _ in range(max(args.repeats, 1)):
+                t0 = time.perf_counter()
+                code, report, _ = run_recipe(rpath, out_dir, quiet=True, progress=False)
+                total = min(total, time.perf_counter() - t0)
+                secs_now = [s["seconds"] for s in report["steps"]]
+                step_secs = secs_now if step_secs is None else [min(a, b) for a, b in zip(step_secs, secs_now)]
             step_rows = []
-            for s in report["steps"]:
+            for s, secs in zip(report["steps"], step_secs):
                 size = sum(tris.get(n, 0) for n in s["matched"]) or s["before"]["triangles"]
-                step_rows.append((s.get("name") or s["op"], s["seconds"], size))
+                step_rows.append((s.get("name") or s["op"], secs, size))
             failed = [f"{b['metric']}{'(' + b['part'] + ')' if b.get('part') else ''} {b['actual']} > {b['limit']}" for b in report["budget"] if not b["ok"]]
             runs.append({"level": lv, "tris": sum(tris.values()), "secs": total, "code": code, "steps": step_rows,
                          "out_tris": report["output"]["triangles"], "sub_secs": sub_secs,
@@ -230,21 +235,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"level {lv} (x{4**lv}): input {runs[-1]['tris']:,} triangles (subdivided parts {runs[-1]['parts']:,}), "
                   f"output {runs[-1]['out_tris']:,}; recipe {total:.2f}s (exit {code}{'; budget failed: ' + ', '.join(failed) if failed else ''}); "
                   f"subdivision itself {sub_secs:.2f}s; load average {load_average()}")
+            print("  triangles after each step: " + ", ".join(f"{s.get('name') or s['op']} {s['after']['triangles']:,}" for s in report["steps"]))
+            trials = [f"{s.get('name') or s['op']}: {m.get('name')} {len(m['tried'])} trial(s), kept {m.get('triangles_after', 0):,}"
+                      for s in report["steps"] for m in (s.get("metrics") or {}).get("meshes", []) if isinstance(m, dict) and "tried" in m]
+            if trials:
+                print("  guarded decimation (its work depends on how soon the guard settles): " + "; ".join(trials))
 
     base_run = runs[0]
     print()
-    print(f"{'':<22}" + "".join(f"{'x' + str(4 ** r['level']):>30}" for r in runs))
-    print(f"{'':<22}" + "".join(f"{'seconds  t/t1  size/s1  exp':>30}" for _ in runs))
+    print(f"{'':<22}" + "".join(f"{'x' + str(4 ** r['level']):>32}" for r in runs))
+    print(f"{'':<22}" + "".join(f"{'seconds   t/t1  size/s1    exp':>32}" for _ in runs))
 
     def row(label, secs, size, secs1, size1):
         tr, sr = secs / max(secs1, 1e-9), size / max(size1, 1)
         ex = exponent(tr, sr)
-        return f"{secs:>10.2f}{tr:>7.2f}{sr:>8.2f}{ex:>5.2f}", tr, sr, ex
+        return f"{secs:>10.2f}{tr:>7.2f}{sr:>9.2f}{ex:>6.2f}", tr, sr, ex
 
     line, verdicts = f"{'total (whole run)':<22}", []
     for r in runs:
         cell, tr, sr, ex = row("total", r["secs"], r["tris"], base_run["secs"], base_run["tris"])
-        line += f"{cell:>30}"
+        line += f"{cell:>32}"
         if r is not base_run:
             verdicts.append((r["level"], tr, sr, ex))
     print(line)
@@ -255,14 +265,16 @@ def main(argv: list[str] | None = None) -> int:
             _, secs, size = r["steps"][i]
             _, secs1, size1 = base_run["steps"][i]
             cell, tr, sr, ex = row(name, secs, size, secs1, size1)
-            line += f"{cell:>30}"
+            line += f"{cell:>32}"
             if r is runs[-1] and len(runs) > 1:
                 step_verdicts.append((name, tr, sr, ex))
         print(line)
     other = [r["secs"] - sum(s[1] for s in r["steps"]) for r in runs]
-    print(f"{'load/save/report':<22}" + "".join(f"{o:>10.2f}{o / max(other[0], 1e-9):>7.2f}{'':>13}" for o in other))
+    print(f"{'load/save/report':<22}" + "".join(f"{o:>10.2f}{o / max(other[0], 1e-9):>7.2f}{'':>15}" for o in other))
     print()
-    print("exp = log(t/t1) / log(size/s1): 1 is linear growth, below 1 better than linear, above 1 worse.")
+    print(f"times: fastest of {max(args.repeats, 1)} runs per level (total and each step separately)")
+    print("exp = log(t/t1) / log(size/s1): 1 is linear growth, below 1 better than linear, above 1 worse;")
+    print("nan where the size did not change (steps on parts that were not subdivided: their time should stay flat).")
     for lv, tr, sr, ex in verdicts:
         verdict = "no worse than linear" if tr <= sr * 1.05 else "WORSE than linear"
         print(f"x{4 ** lv}: whole input {sr:.2f}x the triangles, time {tr:.2f}x (exponent {ex:.2f}): {verdict}")
