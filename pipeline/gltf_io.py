@@ -160,7 +160,7 @@ class _Reader:
                 out = np.frombuffer(buf, dtype=dtype, count=count * ncomp, offset=off + aoff).reshape(count, ncomp)
             else:
                 out = np.lib.stride_tricks.as_strided(
-                    np.frombuffer(buf, dtype=np.uint8, count=need, offset=off + aoff).view(np.uint8),
+                    np.frombuffer(buf, dtype=np.uint8, count=need - aoff, offset=off + aoff),
                     shape=(count, elem),
                     strides=(stride, 1),
                 )

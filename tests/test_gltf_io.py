@@ -151,3 +151,26 @@ def test_external_image_uri_loaded_and_embedded_on_save(tmp_path):
     gltf_io.save(b, tmp_path / "out.glb")
     c = gltf_io.load(tmp_path / "out.glb")
     assert c.images[0].data == png and c.materials[0].base_color_texture.index == 0
+
+
+def test_interleaved_vertex_buffer_with_accessor_offsets(tmp_path):
+    """POSITION and NORMAL interleaved in one strided bufferView (as gltf-transform writes)."""
+    a = skinned_strip()
+    prim = a.meshes[0].primitives[0]
+    pos, nrm = prim.attributes["POSITION"], prim.attributes["NORMAL"]
+    inter = np.concatenate([pos, nrm], axis=1).astype(np.float32).tobytes()
+    doc, blob = gltf_io.to_document(a)
+    blob = bytearray(blob)
+    off = len(blob)
+    blob += inter
+    doc["bufferViews"].append({"buffer": 0, "byteOffset": off, "byteLength": len(inter), "byteStride": 24})
+    vi = len(doc["bufferViews"]) - 1
+    attrs = doc["meshes"][0]["primitives"][0]["attributes"]
+    doc["accessors"][attrs["POSITION"]].update(bufferView=vi, byteOffset=0)
+    doc["accessors"][attrs["NORMAL"]].update(bufferView=vi, byteOffset=12)
+    doc["buffers"][0]["byteLength"] = len(blob)
+    p = tmp_path / "inter.glb"
+    p.write_bytes(_glb(doc, bytes(blob)))
+    b = gltf_io.load(p)
+    np.testing.assert_array_equal(b.meshes[0].primitives[0].attributes["POSITION"], pos)
+    np.testing.assert_array_equal(b.meshes[0].primitives[0].attributes["NORMAL"], nrm)
