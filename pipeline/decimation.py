@@ -22,6 +22,15 @@ Locks: ``lock_borders`` keeps open-border vertices fixed; ``lock_seams`` and
 simplifier's input (a tiny extra triangle per vertex, removed afterwards), which needs
 the simplifier's border preservation, so open borders are then fixed as well.
 
+The ``"meshopt"`` backend runs meshoptimizer's ``meshopt_simplifyWithAttributes`` (the
+simplifier inside gltfpack) on the unwelded vertices, with normals, UVs, colours and the
+deformation (morph deltas, or a guide shape) as weighted attributes.  It never moves a
+vertex, it only chooses which ones survive, so every attribute carries exactly; seams
+are recognised by equal positions and collapsed on both sides together (no cracks).
+``lock_borders`` is its SIMPLIFY_LOCK_BORDER flag, ``lock_seams``/``lock_materials``
+its per-vertex lock array.  It stops short of the target only when nothing collapsible
+is left (e.g. everything locked).
+
 The ``"meshlab"`` backend runs pymeshlab's quadric edge collapse (the texture-aware
 variant when UVs exist, which keeps per-wedge UVs) and maps the other attributes back
 from the nearest input vertex in position+UV space.
@@ -349,6 +358,127 @@ def _meshlab(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool,
     return np.asarray(src, dtype=np.int64), positions, out_tris, overrides
 
 
+#: meshoptimizer attribute weights, relative to positions (which the simplifier scales to
+#: a unit extent).  gltfpack weighs normals 0.5; 0.25 for normals and UVs measured lower
+#: sampled Hausdorff error than gltfpack on MakeHuman Body/Hair and the reference
+#: Head/Sweater/Hair at ratio 0.5 (0.83-1.0x its max error) while still steering
+#: collapses away from shading and texture changes; 0 would be geometry only.
+MESHOPT_NORMAL_WEIGHT = 0.25
+MESHOPT_UV_WEIGHT = 0.25
+MESHOPT_COLOR_WEIGHT = 1.0
+MESHOPT_DEFORM_WEIGHT = 1.0
+#: meshopt_simplifyWithAttributes accepts at most 32 attribute floats (kMaxAttributes)
+MESHOPT_MAX_ATTRIBUTES = 32
+
+
+def _meshopt_attributes(prim: Primitive, verts: np.ndarray, extent: float, deform: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Attribute matrix and weights for meshopt: normals, UVs, colours, deformation.
+
+    Deformation (morph deltas or guide minus rest, in position units) is divided by the
+    extent so it weighs like a position error; more columns than fit are reduced by
+    SVD (a linear projection keeps the linear interpolation error the quadric measures).
+    """
+    cols, weights = [], []
+
+    def add(a: np.ndarray, w: float):
+        a = np.asarray(a, dtype=np.float64)[verts].reshape(len(verts), -1)
+        cols.append(a)
+        weights.extend([w] * a.shape[1])
+
+    if "NORMAL" in prim.attributes:
+        add(prim.attributes["NORMAL"], MESHOPT_NORMAL_WEIGHT)
+    for name in sorted(prim.attributes):
+        if name.startswith("TEXCOORD_"):
+            add(prim.attributes[name], MESHOPT_UV_WEIGHT)
+    if "COLOR_0" in prim.attributes:
+        add(prim.attributes["COLOR_0"], MESHOPT_COLOR_WEIGHT)
+    used = sum(c.shape[1] for c in cols)
+    if deform is not None and deform.size and MESHOPT_DEFORM_WEIGHT > 0:
+        d = np.asarray(deform, dtype=np.float64)[verts].reshape(len(verts), -1) / max(extent, 1e-12)
+        room = MESHOPT_MAX_ATTRIBUTES - used
+        if d.shape[1] > room:
+            d = d - d.mean(axis=0)
+            _u, _s, vt = np.linalg.svd(d, full_matrices=False)
+            d = d @ vt[:room].T
+        if room > 0:
+            cols.append(d)
+            weights.extend([MESHOPT_DEFORM_WEIGHT] * d.shape[1])
+    if not cols:
+        return np.zeros((len(verts), 1), dtype=np.float32), np.zeros(1, dtype=np.float32)
+    a = np.concatenate(cols, axis=1)[:, :MESHOPT_MAX_ATTRIBUTES]
+    return np.ascontiguousarray(a, dtype=np.float32), np.asarray(weights[:MESHOPT_MAX_ATTRIBUTES], dtype=np.float32)
+
+
+def _meshopt_simplify_with_attributes():
+    """``meshopt_simplifyWithAttributes`` with its real C signature.
+
+    The PyPI wrapper (0.2.30a0) declares no argtypes for this function, so ctypes passes
+    the ``size_t`` counts as 32-bit ints and the float as an error: it crashes.  A
+    prototype of our own over the same library symbol avoids patching the wrapper.
+    """
+    import ctypes
+
+    from meshoptimizer._loader import lib
+
+    c = ctypes
+    proto = c.CFUNCTYPE(
+        c.c_size_t, c.POINTER(c.c_uint), c.POINTER(c.c_uint), c.c_size_t, c.POINTER(c.c_float), c.c_size_t, c.c_size_t,
+        c.POINTER(c.c_float), c.c_size_t, c.POINTER(c.c_float), c.c_size_t, c.POINTER(c.c_ubyte), c.c_size_t, c.c_float,
+        c.c_uint, c.POINTER(c.c_float),
+    )
+    return proto(("meshopt_simplifyWithAttributes", lib))
+
+
+def _meshopt(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool, lock_mask: np.ndarray | None, deform: np.ndarray | None):
+    """meshoptimizer's attribute-aware simplifier on the unwelded vertices.
+
+    Only vertices that are identical in every attribute (and morph delta) are merged
+    first; UV seams and hard normals stay split, and meshoptimizer recognises them by
+    equal positions and collapses along them on both sides together (no cracks).
+    Positions never move: the output is a subset of the input vertices.
+    """
+    import ctypes
+
+    import meshoptimizer
+
+    pos = prim.positions.astype(np.float64)
+    n = len(pos)
+    _wpos, welded = weld_by_position(pos)
+    keys = [a.reshape(n, -1).astype(np.float64) for _, a in sorted(prim.attributes.items())]
+    keys += [v.reshape(n, -1).astype(np.float64) for t in prim.targets for _, v in sorted(t.items())]
+    _, first, inv = np.unique(np.concatenate(keys, axis=1), axis=0, return_index=True, return_inverse=True)
+    rep = first[inv.reshape(-1)]
+    wt = welded[tris]
+    good = (wt[:, 0] != wt[:, 1]) & (wt[:, 1] != wt[:, 2]) & (wt[:, 0] != wt[:, 2])
+    t = rep[tris[good]]
+    if len(t) == 0:
+        raise DecimationError("primitive has no non-degenerate triangles")
+    verts, local = np.unique(t, return_inverse=True)
+    local = local.reshape(-1).astype(np.uint32)
+    vpos = np.ascontiguousarray(pos[verts], dtype=np.float32)
+    extent = float(np.ptp(vpos, axis=0).max()) if len(vpos) else 1.0
+    attrs, weights = _meshopt_attributes(prim, verts, extent, deform)
+    vlock = None
+    if lock_mask is not None and lock_mask.any():
+        vlock = np.ascontiguousarray(lock_mask[welded[verts]].astype(np.uint8))
+    options = meshoptimizer.SIMPLIFY_LOCK_BORDER if lock_borders else 0
+    dest = np.zeros(len(local), dtype=np.uint32)
+    idx = np.ascontiguousarray(local)
+
+    def ptr(a, ct):
+        return a.ctypes.data_as(ctypes.POINTER(ct)) if a is not None else ctypes.POINTER(ct)()
+
+    count = _meshopt_simplify_with_attributes()(
+        ptr(dest, ctypes.c_uint), ptr(idx, ctypes.c_uint), len(idx), ptr(vpos, ctypes.c_float), len(vpos), 12,
+        ptr(attrs, ctypes.c_float), attrs.shape[1] * 4, ptr(weights, ctypes.c_float), len(weights),
+        ptr(vlock, ctypes.c_ubyte), int(target) * 3, 1e30, options, ctypes.POINTER(ctypes.c_float)(),
+    )
+    out = dest[:int(count)].reshape(-1, 3).astype(np.int64)
+    used, out_tris = np.unique(out, return_inverse=True)
+    src = verts[used]
+    return src, pos[src], out_tris.reshape(-1, 3)
+
+
 # ----------------------------------------------------------------------------- public API
 def decimate_primitive(
     prim: Primitive,
@@ -375,8 +505,11 @@ def decimate_primitive(
         Exactly one target: a triangle count, a fraction of the input triangles (0, 1],
         or the largest Hausdorff distance allowed relative to the bounding-box diagonal
         (found by bisection on the ratio, since the simplifier has no error stop).
-    backend : {"fast", "meshlab"}
-        fast-simplification with collapse replay, or pymeshlab quadric edge collapse.
+    backend : {"fast", "meshlab", "meshopt"}
+        fast-simplification with collapse replay, pymeshlab quadric edge collapse, or
+        meshoptimizer's attribute-aware simplifier (keeps a subset of the input
+        vertices unmoved, so every attribute carries exactly; may stop short of the
+        target where locks or topology leave nothing to collapse).
     lock_borders, lock_seams, lock_materials
         Keep open-border vertices, UV-seam vertices, or ``locked_positions`` (the positions
         this primitive shares with primitives of other materials) fixed.
@@ -390,7 +523,9 @@ def decimate_primitive(
         the fast backend chooses its collapses on this shape and replays them on the
         rest shape, so regions that bend (skin-weight blends) or move (morphs) keep the
         vertices they need when posed.  Without it, morph deltas at weight 1 are used
-        when the primitive has morph targets.  Ignored by the meshlab backend.
+        when the primitive has morph targets.  Ignored by the meshlab backend; the
+        meshopt backend weighs the deformation (guide minus rest, else the morph deltas)
+        as extra vertex attributes.
 
     Returns
     -------
@@ -402,8 +537,8 @@ def decimate_primitive(
 
     if prim.mode != 4:
         raise DecimationError(f"only triangle primitives (mode 4) can be decimated, got mode {prim.mode}")
-    if backend not in ("fast", "meshlab"):
-        raise DecimationError(f"unknown backend {backend!r} (use 'fast' or 'meshlab')")
+    if backend not in ("fast", "meshlab", "meshopt"):
+        raise DecimationError(f"unknown backend {backend!r} (use 'fast', 'meshlab' or 'meshopt')")
     tris = prim.triangles().astype(np.int64)
     n_tris = len(tris)
     given = sum(x is not None for x in (target_triangles, ratio, max_error))
@@ -466,6 +601,16 @@ def decimate_primitive(
 
             ti, bary = closest_on_surface(positions[moved], prim.positions, tris)
             interp = (moved, tris[ti], bary)
+    elif backend == "meshopt":
+        deform = None
+        if guide_positions is not None:
+            if np.shape(guide_positions) != prim.positions.shape:
+                raise DecimationError(f"guide_positions has shape {np.shape(guide_positions)}, expected {prim.positions.shape}")
+            deform = np.asarray(guide_positions, dtype=np.float64) - prim.positions.astype(np.float64)
+        elif prim.targets:
+            deform = np.concatenate([t["POSITION"].astype(np.float64) for t in prim.targets if "POSITION" in t] or [np.zeros((prim.vertex_count, 0))], axis=1)
+        src, positions, out_tris = _meshopt(prim, tris, target, lock_borders, lock_mask, deform)
+        overrides, interp = None, None
     else:
         src, positions, out_tris, overrides = _meshlab(prim, tris, target, lock_borders, lock_mask, aggressiveness)
         from pipeline.geom_error import closest_on_surface

@@ -42,7 +42,7 @@ class Options(StepOptions):
     hidden_ratio: float = Field(0.15, gt=0, le=1, description="Fraction of the hidden triangles to keep. Default 0.15.")
     directions: int = Field(96, ge=6, le=4096, description="View directions tested (Fibonacci sphere). Default 96.")
     occluders: list[str] = Field(default_factory=lambda: ["*"], description="Sub-meshes that may hide others (selectors). Default: all.")
-    backend: Literal["fast", "meshlab"] = Field("fast", description="Decimation backend (see decimate). Default fast.")
+    backend: Literal["fast", "meshlab", "meshopt"] = Field("fast", description="Decimation backend (see decimate). Default fast.")
     mode: Literal["decimate", "remove"] = Field("decimate", description="Simplify the hidden region (`decimate`) or delete it (`remove`). Default decimate.")
     poses: list[str] = Field(
         default_factory=lambda: ["rest"],

@@ -51,7 +51,7 @@ class Options(StepOptions):
     exponent: float = Field(0.5, ge=0, le=2, description="Exponent on pixels-per-triangle in the salience. 0 ignores coverage. Default 0.5.")
     min_ratio: float = Field(0.05, gt=0, le=1, description="No part is reduced below this fraction of its triangles. Default 0.05.")
     guarded: list[str] = Field(default_factory=list, description="Selectors of parts reduced under the silhouette guard (e.g. hair).")
-    backend: Literal["fast", "meshlab"] = Field("fast", description="Decimation backend. Default fast.")
+    backend: Literal["fast", "meshlab", "meshopt"] = Field("fast", description="Decimation backend (see decimate). Default fast.")
     lock_borders: bool = Field(False, description="Keep open borders fixed while decimating. Default false.")
     lock_seams: bool = Field(False, description="Keep UV-seam vertices fixed. Default false.")
 

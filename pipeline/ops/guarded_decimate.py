@@ -67,7 +67,7 @@ class Options(StepOptions, GuardOptions):
     op: Literal["guarded_decimate"] = Field(description="Decimate as far as the silhouette guard allows.")
     min_ratio: float = Field(0.2, gt=0, le=1, description="Strongest reduction tried: smallest fraction of triangles kept. Default 0.2.")
     iterations: int = Field(6, ge=1, le=20, description="Bisection steps on the ratio after trying min_ratio. Default 6.")
-    backend: Literal["fast", "meshlab"] = Field("fast", description='Decimation backend (see decimate). Default "fast".')
+    backend: Literal["fast", "meshlab", "meshopt"] = Field("fast", description='Decimation backend (see decimate). Default "fast".')
     lock_borders: bool = Field(True, description="Keep open borders (hair-card outlines) fixed: the careful collapse for cards. Default true.")
     lock_seams: bool = Field(False, description="Keep UV-seam vertices fixed. Default false.")
     aggressiveness: float = Field(7.0, ge=0, le=10, description="fast-simplification's agg (see decimate). Default 7.")
