@@ -100,7 +100,7 @@ def mat3_to_quat(m00, m01, m02, m10, m11, m12, m20, m21, m22):
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
-@dataclass
+@dataclass(slots=True)
 class ArmSolution:
     """Local rotation deltas (relative to rest) and diagnostics of one arm solve."""
 
@@ -168,6 +168,31 @@ class ArmIK:
         self.parent_rest_q = _t(wq[self.parent]) if self.parent >= 0 else (0.0, 0.0, 0.0, 1.0)
         self.elbow_ref = _t(sk.from_torso(np.asarray(elbow_ref, dtype=np.float64)))
         self.side_dir = _t(sk.torso[:, 0] * (-self.sign))  # outward, world
+        self._precompute()
+
+    def _precompute(self):
+        """Per-chain constants of the closed form, so a solve only does what depends on the target.
+
+        The law-of-cosines terms depend on the rest bones and the hinge alone, and
+        the elbow reference turns with ``P * conj(parent_rest_q)``, so both are
+        folded here once instead of being re-derived every frame.
+        """
+        au, bu, n = self.a_u, self.b_u, self.n_u
+        bn = _dot(bu, n)
+        bperp = (bu[0] - bn * n[0], bu[1] - bn * n[1], bu[2] - bn * n[2])
+        Pc = _dot(au, bperp)
+        Qs = _dot(au, _cross(n, bperp))
+        self._R0 = math.hypot(Pc, Qs)
+        self._phi = math.atan2(Qs, Pc)
+        self._Kc = _dot(au, n) * bn
+        self._dmin = abs(self.len_a - self.len_b)
+        pr = pconj(self.parent_rest_q)
+        self._elbow_ref_p = prot(pr, self.elbow_ref)  # rotate by P after this = rotate by P * conj(rest)
+        self._side_dir_p = prot(pr, self.side_dir)
+        self._rest_q_u_c = pconj(self.rest_q_u)
+        self._rest_q_h_c = pconj(self.rest_q_h)
+        self._au_unit = _unit(au, (1.0, 0.0, 0.0))
+        self._e2_eps = 1e-9 * max(self.length, 1e-9)
 
     # ------------------------------------------------------------------ solve
     def solve(self, S, P, T, swivel: float | None = None, pole=None, hand_rot=None, soft: float | None = None) -> ArmSolution:
@@ -189,82 +214,108 @@ class ArmIK:
         hand_rot : 4-tuple, optional
             World rotation the hand joint should have.
         """
+        du, ql, dh, Ru, w_u, d_raw = self._core(S, P, T, swivel, pole, hand_rot, soft)
+        L = self.length
+        el = prot(Ru, self.a_u)
+        elbow = (S[0] + el[0], S[1] + el[1], S[2] + el[2])
+        wv = prot(Ru, w_u)
+        wrist = (S[0] + wv[0], S[1] + wv[1], S[2] + wv[2])
+        ex, ey, ez = wrist[0] - T[0], wrist[1] - T[1], wrist[2] - T[2]
+        err = math.sqrt(ex * ex + ey * ey + ez * ez)
+        return ArmSolution(du, ql, dh, elbow, wrist, err <= self.tol * max(1.0, L), err, d_raw / L if L > 0 else math.inf)
+
+    def rotations(self, S, P, T, hand_rot=None):
+        """``(upper, lower, hand)`` deltas only, default swivel: :meth:`solve` without diagnostics (per frame)."""
+        return self._core(S, P, T, None, None, hand_rot, None)[:3]
+
+    def _core(self, S, P, T, swivel, pole, hand_rot, soft):
         a, b = self.len_a, self.len_b
-        L = a + b
-        v = _sub(T, S)
-        d_raw = _norm(v)
+        L = self.length
+        vx, vy, vz = T[0] - S[0], T[1] - S[1], T[2] - S[2]
+        d_raw = math.sqrt(vx * vx + vy * vy + vz * vz)
         soft = self.soft if soft is None else soft
         d = d_raw
         sz = soft * L
         if sz > 0 and d > L - sz:
             d = L - sz + sz * (1.0 - math.exp(-(d - (L - sz)) / sz))
-        d = min(max(d, abs(a - b)), L)
-        # world rotation change of the upper arm's parent since rest
-        Prel = pmul(P, pconj(self.parent_rest_q))
+        if d < self._dmin:
+            d = self._dmin
+        if d > L:
+            d = L
         # --- elbow flexion delta about the hinge (law of cosines, general hinge)
         au, bu, n = self.a_u, self.b_u, self.n_u
-        bn = _dot(bu, n)
-        bperp = (bu[0] - bn * n[0], bu[1] - bn * n[1], bu[2] - bn * n[2])
-        Pc = _dot(au, bperp)
-        Qs = _dot(au, _cross(n, bperp))
-        K = 0.5 * (d * d - a * a - b * b) - _dot(au, n) * bn
-        R0 = math.hypot(Pc, Qs)
+        R0 = self._R0
         if R0 < 1e-12:
             delta = 0.0
         else:
-            delta = math.atan2(Qs, Pc) + math.acos(max(-1.0, min(1.0, K / R0)))
+            c = (0.5 * (d * d - a * a - b * b) - self._Kc) / R0
+            delta = self._phi + math.acos(-1.0 if c < -1.0 else 1.0 if c > 1.0 else c)
             delta = math.atan2(math.sin(delta), math.cos(delta))
         nl = self.n_l
         h = 0.5 * delta
         sh = math.sin(h)
-        ql = (nl[0] * sh, nl[1] * sh, nl[2] * sh, math.cos(h))
-        qn = (n[0] * sh, n[1] * sh, n[2] * sh, math.cos(h))
-        rb = prot(qn, bu)
-        w_u = (au[0] + rb[0], au[1] + rb[1], au[2] + rb[2])
+        ch = math.cos(h)
+        ql = (nl[0] * sh, nl[1] * sh, nl[2] * sh, ch)
+        # rb = rotate bu by (n sin h, cos h), inlined
+        x, y, z = n[0] * sh, n[1] * sh, n[2] * sh
+        b0, b1, b2 = bu
+        tx = 2.0 * (y * b2 - z * b1)
+        ty = 2.0 * (z * b0 - x * b2)
+        tz = 2.0 * (x * b1 - y * b0)
+        wu0 = au[0] + (b0 + ch * tx + y * tz - z * ty)
+        wu1 = au[1] + (b1 + ch * ty + z * tx - x * tz)
+        wu2 = au[2] + (b2 + ch * tz + x * ty - y * tx)
+        w_u = (wu0, wu1, wu2)
         # --- local frame: e1 along shoulder->wrist, e2 towards the elbow
-        e1 = _unit(w_u, _unit(au, (1.0, 0.0, 0.0)))
-        ad = _dot(au, e1)
+        nw = math.sqrt(wu0 * wu0 + wu1 * wu1 + wu2 * wu2)
+        e1 = (wu0 / nw, wu1 / nw, wu2 / nw) if nw >= 1e-12 else self._au_unit
+        ad = au[0] * e1[0] + au[1] * e1[1] + au[2] * e1[2]
         e2 = (au[0] - ad * e1[0], au[1] - ad * e1[1], au[2] - ad * e1[2])
-        if _norm(e2) < 1e-9 * max(L, 1e-9):
+        ne = math.sqrt(e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2])
+        if ne < self._e2_eps:
             e2 = _cross(e1, n)
-        e2 = _unit(e2, _unit(_cross(e1, (0.0, 0.0, 1.0)), (0.0, 1.0, 0.0)))
+            ne = _norm(e2)
+        if ne < 1e-12:
+            e2 = _unit(_cross(e1, (0.0, 0.0, 1.0)), (0.0, 1.0, 0.0))
+        else:
+            e2 = (e2[0] / ne, e2[1] / ne, e2[2] / ne)
         # --- world frame: f1 towards the target, f2 the desired elbow direction
         if d_raw > 1e-12:
-            f1 = (v[0] / d_raw, v[1] / d_raw, v[2] / d_raw)
+            f1 = (vx / d_raw, vy / d_raw, vz / d_raw)
         else:  # target at the shoulder: keep the current wrist direction
             f1 = _unit(prot(pmul(P, self.rest_q_u), w_u), (0.0, -1.0, 0.0))
         if pole is not None:
             r = _sub(pole, S)
             sw = 0.0
         else:
-            r = prot(Prel, self.elbow_ref)
+            r = prot(P, self._elbow_ref_p)
             sw = self.swivel if swivel is None else swivel
-        rd = _dot(r, f1)
+        rd = r[0] * f1[0] + r[1] * f1[1] + r[2] * f1[2]
         rp = (r[0] - rd * f1[0], r[1] - rd * f1[1], r[2] - rd * f1[2])
-        if _norm(rp) < 1e-9:
-            r = prot(Prel, self.side_dir)
+        nr = math.sqrt(rp[0] * rp[0] + rp[1] * rp[1] + rp[2] * rp[2])
+        if nr < 1e-9:
+            r = prot(P, self._side_dir_p)
             rd = _dot(r, f1)
             rp = (r[0] - rd * f1[0], r[1] - rd * f1[1], r[2] - rd * f1[2])
-        rp = _unit(rp, _unit(_cross(f1, (0.0, 0.0, 1.0)), (0.0, 1.0, 0.0)))
+            nr = _norm(rp)
+        if nr < 1e-12:
+            rp = _unit(_cross(f1, (0.0, 0.0, 1.0)), (0.0, 1.0, 0.0))
+        else:
+            rp = (rp[0] / nr, rp[1] / nr, rp[2] / nr)
         if sw != 0.0:
             s_ang = self.sign * sw
             c, s = math.cos(s_ang), math.sin(s_ang)
-            k = _cross(f1, rp)
-            rp = (rp[0] * c + k[0] * s, rp[1] * c + k[1] * s, rp[2] * c + k[2] * s)
+            k0 = f1[1] * rp[2] - f1[2] * rp[1]
+            k1 = f1[2] * rp[0] - f1[0] * rp[2]
+            k2 = f1[0] * rp[1] - f1[1] * rp[0]
+            rp = (rp[0] * c + k0 * s, rp[1] * c + k1 * s, rp[2] * c + k2 * s)
         Ru = _q_from_frames(e1, e2, f1, rp)  # world rotation of the upper arm
-        local_u = pmul(pconj(P), Ru)
-        du = pmul(pconj(self.rest_q_u), local_u)
-        elbow = prot(Ru, au)
-        elbow = (S[0] + elbow[0], S[1] + elbow[1], S[2] + elbow[2])
-        wv = prot(Ru, w_u)
-        wrist = (S[0] + wv[0], S[1] + wv[1], S[2] + wv[2])
+        du = pmul(self._rest_q_u_c, pmul(pconj(P), Ru))
         dh = None
         if hand_rot is not None:
-            Rl = pmul(pmul(Ru, self.q_ul), ql)
-            Rhp = pmul(Rl, self.q_lhp)
-            dh = pmul(pconj(self.rest_q_h), pmul(pconj(Rhp), hand_rot))
-        err = _norm(_sub(wrist, T))
-        return ArmSolution(du, ql, dh, elbow, wrist, err <= self.tol * max(1.0, L), err, d_raw / L if L > 0 else math.inf)
+            Rhp = pmul(pmul(pmul(Ru, self.q_ul), ql), self.q_lhp)
+            dh = pmul(self._rest_q_h_c, pmul(pconj(Rhp), hand_rot))
+        return du, ql, dh, Ru, w_u, d_raw
 
     def hand_world_rot(self, P, sol: ArmSolution):
         """World rotation of the hand joint's parent after a solve (for orientation keys)."""

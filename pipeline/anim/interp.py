@@ -86,6 +86,12 @@ class PoseTrack:
         for k in range(1, K):
             d = np.sum(self.poses[k] * self.poses[k - 1], axis=-1)
             self.poses[k][d < 0] *= -1.0
+        # per-frame gather table: row k * J + j holds key k's pose of joint j and its
+        # difference to key k + 1 (zero after the last key), so a frame is one gather
+        # and one multiply-add instead of two fancy-indexed reads and a subtraction
+        nxt_k = np.minimum(np.arange(K) + 1, K - 1)
+        self._idx_cache: dict = {}
+        self._table = np.concatenate([self.poses, self.poses[nxt_k] - self.poses], axis=-1).reshape(K * J, 8)
 
     def segment(self, tj: np.ndarray):
         """Key index, next key index and shaped alpha per joint for joint times ``tj``."""
@@ -111,16 +117,34 @@ class PoseTrack:
         q = q0 + a[:, None] * (q1 - q0)
         return q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
 
-    def eval_groups(self, t: float, group_offsets: list[float], group_rates: list[float], group_of: np.ndarray) -> np.ndarray:
+    def eval_groups(self, t: float, group_offsets: list[float], group_rates: list[float], group_of: np.ndarray,
+                    normalize: bool = True) -> np.ndarray:
         """Like :meth:`eval` when joints share a few (offset, rate) clocks: one scalar
-        segment lookup per clock instead of a vectorised one per joint (the per-frame path)."""
-        ks, k1s, al = [], [], []
+        segment lookup per clock instead of a vectorised one per joint (the per-frame path).
+
+        ``normalize=False`` returns the unnormalised blend, for callers that normalise
+        anyway after multiplying (the noise), which saves a pass over the joints.
+        """
+        alpha = self.alpha_scalar
+        rows, al = [], []
         for off, rate in zip(group_offsets, group_rates):
-            k, k1, a = self.alpha_scalar(t + off, rate)
-            ks.append(k)
-            k1s.append(k1)
+            k, _k1, a = alpha(t + off, rate)
+            rows.append(k)
             al.append(a)
-        return self._blend(np.take(ks, group_of), np.take(k1s, group_of), np.take(al, group_of))
+        # the per-joint gather rows only change when a clock crosses a key: cache them
+        # (keyed by the group array's id; the entry keeps that array alive so the id stays its own)
+        key = (id(group_of), *rows)
+        hit = self._idx_cache.get(key)
+        if hit is None:
+            if len(self._idx_cache) > 256:
+                self._idx_cache.clear()
+            hit = self._idx_cache[key] = (group_of, np.array(rows)[np.asarray(group_of)] * self.J + self.cols)
+        idx = hit[1]
+        s = self._table.take(idx, axis=0)
+        q = s[:, :4] + np.array(al).take(group_of)[:, None] * s[:, 4:]
+        if not normalize:
+            return q
+        return q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
 
     def alpha_scalar(self, t: float, rate: float = 1.0) -> tuple[int, int, float]:
         """``(k, k1, alpha)`` for one clock, in plain floats (the per-frame IK path)."""

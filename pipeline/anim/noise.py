@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.anim.quat import q_to_matrix
+from pipeline.anim.quat import _QMUL, q_to_matrix
 
 DEFAULT_AMP_DEG = {"hips": 0.4, "spine": 0.5, "chest": 0.4, "upperChest": 0.4, "neck": 0.5, "head": 0.5,
                    "Shoulder": 0.6, "UpperArm": 0.6, "LowerArm": 0.5, "Hand": 0.4, "finger": 0.3}
@@ -72,6 +72,9 @@ class Perlin1D:
         perm = rng.permutation(256)
         self.perm = np.concatenate([perm, perm]).astype(np.int64)
         self.grad = rng.uniform(-1.0, 1.0, 256)
+        # the gradients at a cell's two ends, looked up through the permutation once
+        self.g0 = self.grad[self.perm[:256]]
+        self.g1 = self.grad[self.perm[1:257]]
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         i0 = np.floor(x)
@@ -83,6 +86,33 @@ class Perlin1D:
         n0 = g0 * f
         n1 = g1 * (f - 1.0)
         return 2.0 * (n0 + u * (n1 - n0))
+
+    def half(self, x: np.ndarray) -> np.ndarray:
+        """Half the noise (``__call__ / 2``, the same arithmetic) in place-updated temporaries.
+
+        The per-frame path folds the factor 2 into its gains; numpy's cost here is
+        per call, not per element, so this is written as few calls as possible.
+        """
+        i0 = np.floor(x)
+        f = x - i0
+        i = i0.astype(np.intp)
+        i &= 255
+        g0 = self.g0.take(i)
+        g1 = self.g1.take(i)
+        u = f * 6.0
+        u -= 15.0
+        u *= f
+        u += 10.0
+        u *= f
+        u *= f
+        u *= f
+        g0 *= f  # n0
+        f -= 1.0
+        g1 *= f  # n1
+        g1 -= g0
+        g1 *= u
+        g1 += g0
+        return g1
 
 
 class NoiseField:
@@ -121,19 +151,47 @@ class NoiseField:
         # conjugating a rotation by P is rotating its axis by P: keep P as 3x3 matrices
         self.M = q_to_matrix(P) if nodes else np.zeros((0, 3, 3))
         self.M_half = 0.5 * self.M
+        # per-frame constants: h = M_half @ (amp * 2 * noise/2) = (M * amp) @ (noise/2)
+        self._M_amp = self.M * amp[:, None, None]
+        self._freq_flat = self.freq.ravel().copy()
+        self._phase_flat = self.phase.ravel().copy()
+        # q * (h, 0) is bilinear in q and h, and h = M_amp n is linear in the raw noise n,
+        # so q * (h, 1) = q + (q outer n) @ W with one (12, 4) matrix per joint
+        self._W = np.einsum("jcd,acx->jadx", self._M_amp, _QMUL.reshape(4, 4, 4)[:, :3, :]).reshape(len(nodes), 12, 4)
         self.active = bool(amp.any())
 
     def rotvec(self, t: float) -> np.ndarray:
         """Noise rotation vectors, torso axes, radians, ``(J, 3)``."""
         return self.amp * self.noise(t * self.freq + self.phase)
 
+    def _h(self, t: float) -> np.ndarray:
+        """Vector part ``h`` of the unnormalised noise quaternion ``(h, 1)``, local axes, ``(J, 3)``."""
+        x = self._freq_flat * t
+        x += self._phase_flat
+        return np.einsum("jab,jb->ja", self._M_amp, self.noise.half(x).reshape(-1, 3))
+
     def quats(self, t: float) -> np.ndarray:
         """Noise as local deltas ``(J, 4)`` (torso-axis rotations moved into each joint)."""
-        r = self.rotvec(t)
-        h = (self.M_half @ r[:, :, None])[:, :, 0]
+        h = self._h(t)
         # (h, 1) normalised is a rotation by 2 atan(|r|/2) = |r| (1 - |r|^2/12): exact
         # enough for sub-degree noise and cheaper than sin/cos per joint
         q = np.empty((len(h), 4))
         q[:, :3] = h
         q[:, 3] = 1.0
-        return q / np.sqrt(1.0 + np.sum(h * h, axis=1))[:, None]
+        return q / np.sqrt(1.0 + np.einsum("ij,ij->i", h, h))[:, None]
+
+    def apply(self, q: np.ndarray, t: float) -> np.ndarray:
+        """``q * noise(t)`` for unit local deltas ``q`` ``(J, 4)``: what the runtime adds per frame.
+
+        The product is formed with the *unnormalised* noise quaternion ``(h, 1)``
+        (``q + q * (h, 0)``, through the per-joint matrices ``W``) and normalised once
+        at the end; ``|q * p| = |q| |p|`` makes that the same rotation as multiplying
+        by the normalised noise, with one normalisation instead of two.
+        """
+        x = self._freq_flat * t
+        x += self._phase_flat
+        n = self.noise.half(x).reshape(-1, 1, 3)
+        J = len(q)
+        out = np.matmul((q[:, :, None] * n).reshape(J, 1, 12), self._W).reshape(J, 4)
+        out += q
+        return out / np.sqrt(np.einsum("ij,ij->i", out, out))[:, None]

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import chain as _chain
 from typing import Literal
 
 import numpy as np
@@ -28,11 +29,13 @@ from pipeline.anim.handshape import HandRig
 from pipeline.anim.ik import ArmIK, _q_from_frames, chain_world
 from pipeline.anim.interp import PoseTrack, ease
 from pipeline.anim.noise import NoiseConfig, NoiseField
+from pipeline.anim.quat import pmul
 from pipeline.anim.skeleton import FINGERS, SEGMENTS, SIDES, Skeleton
 from pipeline.anim.spine import SpineConfig, SpineSolver, euler_xyz_quat, spine_angles
 from pipeline.anim.timing import StaggerConfig, joint_offsets, role_group
 
 D2R = math.pi / 180.0
+chain_from = _chain.from_iterable
 
 
 class AnimOptions(BaseModel):
@@ -140,20 +143,33 @@ class FrameSolver:
 
     @staticmethod
     def _walk(pos, rot, steps, deltas):
-        prot, pmul = Q.prot, Q.pmul
-        for n, t, q in steps:
-            off = prot(rot, t)
-            pos = (pos[0] + off[0], pos[1] + off[1], pos[2] + off[2])
-            d = deltas.get(n) if n is not None else None
-            rot = pmul(rot, pmul(q, d) if d is not None else q)
-        return pos, rot
+        """Carry (position, rotation) down precomputed steps; Hamilton products and rotations inlined."""
+        px, py, pz = pos
+        x, y, z, w = rot
+        get = deltas.get
+        for n, (vx, vy, vz), q in steps:
+            # off = rot applied to the step's offset
+            tx = 2.0 * (y * vz - z * vy)
+            ty = 2.0 * (z * vx - x * vz)
+            tz = 2.0 * (x * vy - y * vx)
+            px += vx + w * tx + y * tz - z * ty
+            py += vy + w * ty + z * tx - x * tz
+            pz += vz + w * tz + x * ty - y * tx
+            d = get(n) if n is not None else None
+            bx, by, bz, bw = pmul(q, d) if d is not None else q
+            x, y, z, w = (w * bx + x * bw + y * bz - z * by,
+                          w * by - x * bz + y * bw + z * bx,
+                          w * bz + x * by - y * bx + z * bw,
+                          w * bw - x * bx - y * by - z * bz)
+        return (px, py, pz), (x, y, z, w)
 
     def shoulders(self, deltas: dict) -> dict:
         """Per side: world position of the upper-arm joint and world rotation of its parent."""
-        pos, rot = self._walk(self.base_pos, self.base_rot, self.trunk, deltas)
+        walk = self._walk
+        pos, rot = walk(self.base_pos, self.base_rot, self.trunk, deltas)
         out = {}
         for s in SIDES:
-            p, r = self._walk(pos, rot, self.limbs[s], deltas)
+            p, r = walk(pos, rot, self.limbs[s], deltas)
             off = Q.prot(r, self.upper_t[s])
             out[s] = ((p[0] + off[0], p[1] + off[1], p[2] + off[2]), r)
         return out
@@ -181,13 +197,13 @@ class FrameSolver:
                 ang_sh = spine_angles(vr, vl, sp.L, sp.cfg)
             for n, q in sp.deltas_from_angles(ang, ang_shoulder=ang_sh).items():
                 a = out.get(n)
-                out[n] = Q.pmul(a, q) if a is not None else q
+                out[n] = pmul(a, q) if a is not None else q
         sols = {}
         sh = self.shoulders(out)
         for s in SIDES:
             arm = self.arms[s]
             S, P = sh[s]
-            sol = arm.solve(S, P, A[s], swivel=None if not swivel or swivel.get(s) is None else swivel[s],
+            sol = arm.solve(S, P, A[s], swivel=None if not swivel else swivel.get(s),
                             hand_rot=None if not hand_rot else hand_rot.get(s))
             out[arm.upper] = sol.upper
             out[arm.lower] = sol.lower
@@ -195,6 +211,32 @@ class FrameSolver:
                 out[arm.hand] = sol.hand
             sols[s] = sol
         return out, sols
+
+
+    def solve_frame(self, A: dict, anim: dict, hand_rot: dict, spine_targets: dict, shoulder_targets: dict) -> dict:
+        """:meth:`solve` for the per-frame path: same deltas, default swivel, no diagnostics."""
+        out = dict(anim)
+        if self.use_spine:
+            sp = self.spine
+            vr, vl = sp.torso_vectors(spine_targets["right"], spine_targets["left"])
+            ang = spine_angles(vr, vl, sp.L, sp.cfg)
+            ang_sh = None
+            if shoulder_targets is not spine_targets:
+                vr, vl = sp.torso_vectors(shoulder_targets["right"], shoulder_targets["left"])
+                ang_sh = spine_angles(vr, vl, sp.L, sp.cfg)
+            for n, q in sp.deltas_from_angles(ang, ang_shoulder=ang_sh).items():
+                a = out.get(n)
+                out[n] = pmul(a, q) if a is not None else q
+        sh = self.shoulders(out)
+        for s in SIDES:
+            arm = self.arms[s]
+            S, P = sh[s]
+            du, dl, dh = arm.rotations(S, P, A[s], hand_rot[s])
+            out[arm.upper] = du
+            out[arm.lower] = dl
+            if dh is not None:
+                out[arm.hand] = dh
+        return out
 
 
 class Animator:
@@ -396,6 +438,15 @@ class Animator:
         self.hand_rot_values = [[float(v) for row_s in row for v in row_s] for row in hr]  # K x 8
         chain = set(self.sk.spine_chain())
         self._spine_cols = [(k, n) for k, n in enumerate(self.nodes) if n in chain]
+        # per-frame constants: the arm clock's targets and hand rotations in one row per key,
+        # the stagger offsets in seconds, the spine rows to read back from the base pose
+        self._ik_rows = [tv + hv for tv, hv in zip(self.target_values, self.hand_rot_values)]
+        st = self.opts.stagger
+        fps = st.reference_fps
+        self._ik_dt = (st.arm / fps if st.enabled else 0.0, st.spine_middle / fps, st.shoulder / fps, st.enabled)
+        self._spine_rows = np.array([k for k, _ in self._spine_cols], dtype=np.intp)
+        self._spine_nodes = [n for _, n in self._spine_cols]
+        self._scatter_cache: dict = {}
 
     def _targets_at(self, t: float) -> dict:
         v = self.track.eval_values(self.target_values, t)
@@ -403,39 +454,57 @@ class Animator:
 
     def pose_ik(self, t: float) -> np.ndarray:
         """Per-frame IK: Cartesian target interpolation, spine + IK solved every frame."""
-        fps = self.opts.stagger.reference_fps
-        st = self.opts.stagger
-        arm_t = t + (st.arm / fps if st.enabled else 0.0)
-        A = self._targets_at(arm_t)
-        spine_A = self._targets_at(t + st.spine_middle / fps) if st.enabled else A
-        sh_A = self._targets_at(t + st.shoulder / fps) if st.enabled else A
-        base = self.anim_track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of)
-        rows = base.tolist()
-        anim = {n: tuple(rows[k]) for k, n in self._spine_cols}
-        hr_v = self.track.eval_values(self.hand_rot_values, arm_t)
+        arm_dt, spine_dt, sh_dt, staggered = self._ik_dt
+        # wrist targets and hand rotations share the arm's clock: one lookup, one row
+        k, k1, a = self.track.alpha_scalar(t + arm_dt)
+        v = [x + a * (y - x) for x, y in zip(self._ik_rows[k], self._ik_rows[k1])]
+        A = {"left": (v[0], v[1], v[2]), "right": (v[3], v[4], v[5])}
+        if staggered:
+            spine_A = self._targets_at(t + spine_dt)
+            sh_A = self._targets_at(t + sh_dt)
+        else:
+            spine_A = sh_A = A
         hand_rot = {}
-        for i, s in enumerate(SIDES):
-            q = hr_v[4 * i: 4 * i + 4]
-            n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-            hand_rot[s] = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-        deltas, _ = self.solver.solve(A, anim, hand_rot, spine_targets=spine_A, shoulder_targets=sh_A)
-        col = self.col
-        items = [(col[n], q) for n, q in deltas.items() if n in col]
-        out = base
-        out[[c for c, _ in items]] = [q for _, q in items]
-        return self._add_noise(out, t)
+        for s, i in (("left", 6), ("right", 10)):
+            qx, qy, qz, qw = v[i], v[i + 1], v[i + 2], v[i + 3]
+            n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+            hand_rot[s] = (qx / n, qy / n, qz / n, qw / n)
+        noisy = self.noise.active
+        # with noise on, the blend stays unnormalised: the noise product normalises every row
+        base = self.anim_track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of, normalize=not noisy)
+        anim = {}
+        for n, (qx, qy, qz, qw) in zip(self._spine_nodes, base.take(self._spine_rows, axis=0).tolist()):
+            if noisy:
+                m = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+                qx, qy, qz, qw = qx / m, qy / m, qz / m, qw / m
+            anim[n] = (qx, qy, qz, qw)
+        deltas = self.solver.solve_frame(A, anim, hand_rot, spine_A, sh_A)
+        # scatter the solved joints into the base pose (flat indices cached per key order)
+        order = tuple(deltas)
+        flat = self._scatter_cache.get(order)
+        if flat is None:
+            col = self.col
+            keep = [n in col for n in order]
+            idx = np.array([4 * col[n] + c for n, ok in zip(order, keep) if ok for c in range(4)], dtype=np.intp)
+            flat = self._scatter_cache[order] = (idx, keep if not all(keep) else None)
+        idx, keep = flat
+        qs = deltas.values() if keep is None else [q for q, ok in zip(deltas.values(), keep) if ok]
+        base.reshape(-1).put(idx, np.fromiter(chain_from(qs), np.float64, len(idx)))
+        return self._add_noise(base, t)
 
     # ------------------------------------------------------------ playback
     def _add_noise(self, q: np.ndarray, t: float) -> np.ndarray:
         if not self.noise.active:
             return q
-        return Q.qmul(q, self.noise.quats(t))
+        return self.noise.apply(q, t)
 
     def pose(self, t: float) -> np.ndarray:
         """Local deltas ``(J, 4)`` of the driven joints at time ``t`` seconds."""
         if self.opts.interpolation == "ik":
             return self.pose_ik(t)
-        return self._add_noise(self.track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of), t)
+        if not self.noise.active:
+            return self.track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of)
+        return self.noise.apply(self.track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of, normalize=False), t)
 
     def deltas(self, t: float) -> dict[int, np.ndarray]:
         q = self.pose(t)

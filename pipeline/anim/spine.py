@@ -36,9 +36,10 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from pipeline.anim.quat import pconj, pmul
+from pipeline.anim.quat import q_to_matrix
 
 SPINE_CONFIG_VERSION = "spine-1"
 
@@ -180,6 +181,15 @@ class SpineSolver:
         for n in self.clav.values():
             if n is not None:
                 self.P[n] = tuple(float(v) for v in sk.torso_frame_q(n))
+        # conjugating a quaternion (v, w) by unit P is rotating v by P's matrix: keep the
+        # matrices as 9-tuples so a frame does 9 multiplies instead of two Hamilton products
+        self.R = {}
+        for n, q in self.P.items():
+            m = q_to_matrix(np.array(q))
+            self.R[n] = tuple(float(v) for v in m.ravel())
+        self._spine_w = [(n, wb, wt, self.R[n]) for n, wb, wt in zip(self.chain, self.wb, self.wt)]
+        self._clav_w = [(self.clav[side], sgn, self.R[self.clav[side]]) for side, sgn in (("right", 1.0), ("left", -1.0))
+                        if self.clav[side] is not None]
         self.S_R = tuple(float(v) for v in sk.rest_pos("rightUpperArm"))
         self.S_L = tuple(float(v) for v in sk.rest_pos("leftUpperArm"))
         T = sk.torso
@@ -200,20 +210,16 @@ class SpineSolver:
         if ang_shoulder is not None:
             rr, fr, rl, fl = ang_shoulder[4:]
         out = {}
-        for n, wb, wt in zip(self.chain, self.wb, self.wt):
-            k = scale_spine
-            q = euler_xyz_quat(k * wb * flex, k * wb * lat, k * (wb * bz + wt * twist))
-            p = self.P[n]
-            out[n] = pmul(pmul(p, q), pconj(p))
+        k = scale_spine
+        for n, wb, wt, (r0, r1, r2, r3, r4, r5, r6, r7, r8) in self._spine_w:
+            x, y, z, w = euler_xyz_quat(k * wb * flex, k * wb * lat, k * (wb * bz + wt * twist))
+            out[n] = (r0 * x + r1 * y + r2 * z, r3 * x + r4 * y + r5 * z, r6 * x + r7 * y + r8 * z, w)
         k = scale_shoulder
         # right clavicle: raise about -y, forward about +z; the left mirrors both
-        for side, (ra, fa), sgn in (("right", (rr, fr), 1.0), ("left", (rl, fl), -1.0)):
-            n = self.clav[side]
-            if n is None:
-                continue
-            q = euler_xyz_quat(0.0, -sgn * k * ra, sgn * k * fa)
-            p = self.P[n]
-            out[n] = pmul(pmul(p, q), pconj(p))
+        for n, sgn, (r0, r1, r2, r3, r4, r5, r6, r7, r8) in self._clav_w:
+            ra, fa = (rr, fr) if sgn > 0 else (rl, fl)
+            x, y, z, w = euler_xyz_quat(0.0, -sgn * k * ra, sgn * k * fa)
+            out[n] = (r0 * x + r1 * y + r2 * z, r3 * x + r4 * y + r5 * z, r6 * x + r7 * y + r8 * z, w)
         return out
 
     def deltas(self, A_R, A_L, scale_spine: float = 1.0, scale_shoulder: float = 1.0) -> dict:
