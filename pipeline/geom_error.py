@@ -93,20 +93,55 @@ def point_triangle_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.n
     return np.linalg.norm(q - closest, axis=1)
 
 
-def distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: int = 8) -> np.ndarray:
-    """Distance from each ``q`` to the surface ``(points, tris)`` via k nearest-centroid candidates."""
-    p = np.asarray(points, dtype=np.float64)
-    t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
-    if len(t) == 0 or len(q) == 0:
-        return np.full(len(q), np.inf)
-    cent = p[t].mean(axis=1)
+def _knn_distance(q: np.ndarray, p: np.ndarray, t: np.ndarray, cent: np.ndarray, k: int) -> np.ndarray:
     k = int(min(k, len(t)))
     _, cand = cKDTree(cent).query(q, k=k)
     cand = np.asarray(cand).reshape(len(q), k)
-    qq = np.repeat(q, k, axis=0)
     tc = t[cand.ravel()]
-    d = point_triangle_distance(qq, p[tc[:, 0]], p[tc[:, 1]], p[tc[:, 2]])
+    d = point_triangle_distance(np.repeat(q, k, axis=0), p[tc[:, 0]], p[tc[:, 1]], p[tc[:, 2]])
     return d.reshape(len(q), k).min(axis=1)
+
+
+def distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: int = 8, exact: bool = True, chunk: int = 8192) -> np.ndarray:
+    """Distance from each ``q`` to the surface ``(points, tris)``.
+
+    The ``k`` triangles with the nearest centroids give an upper bound ``d``; that alone
+    misses the closest triangle when triangles are long and thin (hair cards: MakeHuman's
+    hair against itself reported 1.4% of the diagonal), so with ``exact`` triangles are
+    grouped by radius ``r`` (largest centroid-to-corner distance, classes a factor 2
+    apart) and every triangle of a class whose centroid lies within ``d + r_class`` is
+    checked, which cannot miss the closest one.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+    q = np.asarray(q, dtype=np.float64)
+    if len(t) == 0 or len(q) == 0:
+        return np.full(len(q), np.inf)
+    cent = p[t].mean(axis=1)
+    d = _knn_distance(q, p, t, cent, k)
+    if not exact:
+        return d
+    rad = np.linalg.norm(p[t] - cent[:, None, :], axis=2).max(axis=1)
+    cls = np.floor(np.log2(np.maximum(rad, 1e-12) / max(rad.max(), 1e-12))).astype(np.int64)
+    cls = np.maximum(cls, -20)  # tiny triangles share the smallest class
+    for c in np.unique(cls):
+        members = np.where(cls == c)[0]
+        r_c = float(rad[members].max())
+        tree = cKDTree(cent[members])
+        for s in range(0, len(q), chunk):
+            qs = q[s : s + chunk]
+            hits = tree.query_ball_point(qs, d[s : s + chunk] + r_c, return_sorted=False)
+            lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
+            if lens.sum() == 0:
+                continue
+            qi = np.repeat(np.arange(len(qs)), lens)
+            ti = members[np.concatenate([np.asarray(h, dtype=np.int64) for h in hits if len(h)])]
+            tc = t[ti]
+            dist = point_triangle_distance(qs[qi], p[tc[:, 0]], p[tc[:, 1]], p[tc[:, 2]])
+            best = np.full(len(qs), np.inf)
+            np.minimum.at(best, qi, dist)
+            d[s : s + chunk] = np.minimum(d[s : s + chunk], best)
+    return d
 
 
 def closest_on_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: int = 8) -> tuple[np.ndarray, np.ndarray]:
