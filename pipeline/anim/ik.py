@@ -193,6 +193,18 @@ class ArmIK:
         self._rest_q_h_c = pconj(self.rest_q_h)
         self._au_unit = _unit(au, (1.0, 0.0, 0.0))
         self._e2_eps = 1e-9 * max(self.length, 1e-9)
+        # hand delta = conj(rest_h) conj(q_lhp) conj(ql) conj(q_ul) conj(Ru) hand_rot, where ql is a
+        # rotation about the fixed hinge nl: conj(ql) = cos h + sin h (-nl, 0), so everything left of
+        # conj(Ru) is cos h * K1 + sin h * K2 with constant K1, K2
+        C1 = pmul(pconj(self.rest_q_h), pconj(self.q_lhp))
+        nl = self.n_l
+        C1n = pmul(C1, (-nl[0], -nl[1], -nl[2], 0.0))
+        self._K1 = pmul(C1, pconj(self.q_ul))
+        self._K2 = pmul(C1n, pconj(self.q_ul))
+        # Rodrigues constants of the forearm turning about the hinge n: R bu = bu c + (n x bu) s + n (n.bu)(1 - c)
+        self._nxb = _cross(n, bu)
+        self._nnb = (n[0] * _dot(n, bu), n[1] * _dot(n, bu), n[2] * _dot(n, bu))
+        self._swivel_cs = (self.swivel, math.cos(self.sign * self.swivel), math.sin(self.sign * self.swivel))
 
     # ------------------------------------------------------------------ solve
     def solve(self, S, P, T, swivel: float | None = None, pole=None, hand_rot=None, soft: float | None = None) -> ArmSolution:
@@ -256,15 +268,14 @@ class ArmIK:
         sh = math.sin(h)
         ch = math.cos(h)
         ql = (nl[0] * sh, nl[1] * sh, nl[2] * sh, ch)
-        # rb = rotate bu by (n sin h, cos h), inlined
-        x, y, z = n[0] * sh, n[1] * sh, n[2] * sh
-        b0, b1, b2 = bu
-        tx = 2.0 * (y * b2 - z * b1)
-        ty = 2.0 * (z * b0 - x * b2)
-        tz = 2.0 * (x * b1 - y * b0)
-        wu0 = au[0] + (b0 + ch * tx + y * tz - z * ty)
-        wu1 = au[1] + (b1 + ch * ty + z * tx - x * tz)
-        wu2 = au[2] + (b2 + ch * tz + x * ty - y * tx)
+        # w_u = au + (bu turned by delta about n), Rodrigues with precomputed n x bu and n (n . bu)
+        cd = 1.0 - 2.0 * sh * sh
+        sd = 2.0 * sh * ch
+        oc = 1.0 - cd
+        nxb, nnb = self._nxb, self._nnb
+        wu0 = au[0] + (bu[0] * cd + nxb[0] * sd + nnb[0] * oc)
+        wu1 = au[1] + (bu[1] * cd + nxb[1] * sd + nnb[1] * oc)
+        wu2 = au[2] + (bu[2] * cd + nxb[2] * sd + nnb[2] * oc)
         w_u = (wu0, wu1, wu2)
         # --- local frame: e1 along shoulder->wrist, e2 towards the elbow
         nw = math.sqrt(wu0 * wu0 + wu1 * wu1 + wu2 * wu2)
@@ -303,8 +314,11 @@ class ArmIK:
         else:
             rp = (rp[0] / nr, rp[1] / nr, rp[2] / nr)
         if sw != 0.0:
-            s_ang = self.sign * sw
-            c, s = math.cos(s_ang), math.sin(s_ang)
+            if sw == self._swivel_cs[0]:
+                c, s = self._swivel_cs[1:]
+            else:
+                s_ang = self.sign * sw
+                c, s = math.cos(s_ang), math.sin(s_ang)
             k0 = f1[1] * rp[2] - f1[2] * rp[1]
             k1 = f1[2] * rp[0] - f1[0] * rp[2]
             k2 = f1[0] * rp[1] - f1[1] * rp[0]
@@ -313,8 +327,9 @@ class ArmIK:
         du = pmul(self._rest_q_u_c, pmul(pconj(P), Ru))
         dh = None
         if hand_rot is not None:
-            Rhp = pmul(pmul(pmul(Ru, self.q_ul), ql), self.q_lhp)
-            dh = pmul(self._rest_q_h_c, pmul(pconj(Rhp), hand_rot))
+            k1, k2 = self._K1, self._K2
+            X = (ch * k1[0] + sh * k2[0], ch * k1[1] + sh * k2[1], ch * k1[2] + sh * k2[2], ch * k1[3] + sh * k2[3])
+            dh = pmul(X, pmul(pconj(Ru), hand_rot))
         return du, ql, dh, Ru, w_u, d_raw
 
     def hand_world_rot(self, P, sol: ArmSolution):

@@ -91,7 +91,8 @@ class PoseTrack:
         # and one multiply-add instead of two fancy-indexed reads and a subtraction
         nxt_k = np.minimum(np.arange(K) + 1, K - 1)
         self._idx_cache: dict = {}
-        self._table = np.concatenate([self.poses, self.poses[nxt_k] - self.poses], axis=-1).reshape(K * J, 8)
+        self._table0 = np.ascontiguousarray(self.poses.reshape(K * J, 4))
+        self._table_d = np.ascontiguousarray((self.poses[nxt_k] - self.poses).reshape(K * J, 4))
 
     def segment(self, tj: np.ndarray):
         """Key index, next key index and shaped alpha per joint for joint times ``tj``."""
@@ -140,8 +141,9 @@ class PoseTrack:
                 self._idx_cache.clear()
             hit = self._idx_cache[key] = (group_of, np.array(rows)[np.asarray(group_of)] * self.J + self.cols)
         idx = hit[1]
-        s = self._table.take(idx, axis=0)
-        q = s[:, :4] + np.array(al).take(group_of)[:, None] * s[:, 4:]
+        q = self._table_d.take(idx, axis=0)
+        q *= np.array(al).take(group_of)[:, None]
+        q += self._table0.take(idx, axis=0)
         if not normalize:
             return q
         return q / np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]

@@ -222,8 +222,7 @@ class FrameSolver:
             ang = spine_angles(vr, vl, sp.L, sp.cfg)
             ang_sh = None
             if shoulder_targets is not spine_targets:
-                vr, vl = sp.torso_vectors(shoulder_targets["right"], shoulder_targets["left"])
-                ang_sh = spine_angles(vr, vl, sp.L, sp.cfg)
+                ang_sh = sp.shoulder_angles(shoulder_targets["right"], shoulder_targets["left"])
             for n, q in sp.deltas_from_angles(ang, ang_shoulder=ang_sh).items():
                 a = out.get(n)
                 out[n] = pmul(a, q) if a is not None else q

@@ -192,6 +192,8 @@ class SpineSolver:
                         if self.clav[side] is not None]
         self.S_R = tuple(float(v) for v in sk.rest_pos("rightUpperArm"))
         self.S_L = tuple(float(v) for v in sk.rest_pos("leftUpperArm"))
+        d2r = math.pi / 180.0
+        self._c23 = (self.cfg.c2 * d2r, self.cfg.c3 * d2r)
         T = sk.torso
         self.T = tuple(tuple(float(T[i, j]) for i in range(3)) for j in range(3))  # rows: torso axes in world
 
@@ -203,6 +205,27 @@ class SpineSolver:
         vr = (x0 * r[0] + x1 * r[1] + x2 * r[2], y0 * r[0] + y1 * r[1] + y2 * r[2], z0 * r[0] + z1 * r[1] + z2 * r[2])
         vl = (x0 * l_[0] + x1 * l_[1] + x2 * l_[2], y0 * l_[0] + y1 * l_[1] + y2 * l_[2], z0 * l_[0] + z1 * l_[1] + z2 * l_[2])
         return vr, vl
+
+    def shoulder_angles(self, A_R, A_L):
+        """Only the shoulder part of :func:`spine_angles` (same arithmetic), as its 8-tuple layout.
+
+        The per-frame path evaluates the shoulders on their own staggered clock; the
+        bend and twist of that second evaluation would be thrown away.
+        """
+        L = self.L
+        if not L > 0:
+            return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        (_x0, _x1, _x2), (y0, y1, y2), (z0, z1, z2) = self.T
+        S_R, S_L = self.S_R, self.S_L
+        r0, r1, r2 = A_R[0] - S_R[0], A_R[1] - S_R[1], A_R[2] - S_R[2]
+        l0, l1, l2 = A_L[0] - S_L[0], A_L[1] - S_L[1], A_L[2] - S_L[2]
+        c2r, c3r = self._c23
+        out = []
+        for x, c in (((z0 * r0 + z1 * r1 + z2 * r2) / L, c2r), ((y0 * r0 + y1 * r1 + y2 * r2) / L, c3r),
+                     ((z0 * l0 + z1 * l1 + z2 * l2) / L, c2r), ((y0 * l0 + y1 * l1 + y2 * l2) / L, c3r)):
+            x = 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
+            out.append(c * (x * x * (3.0 - 2.0 * x)))
+        return (0.0, 0.0, 0.0, 0.0, out[0], out[1], out[2], out[3])
 
     def deltas_from_angles(self, ang, scale_spine: float = 1.0, scale_shoulder: float = 1.0, ang_shoulder=None) -> dict:
         """Local deltas from :func:`spine_angles` output (shoulders from ``ang_shoulder`` if given)."""
