@@ -37,6 +37,14 @@ All slots (base colour, metallic-roughness, normal, occlusion, emissive) share
 one layout: a source lacking a slot gets that slot's neutral value (flat normal,
 white occlusion, its factors) in its rectangle.  Factors are multiplied into the
 texels (in linear space for the sRGB slots) so the merged material's factors are 1.
+A slot no source has a texture for holds one constant per chart, so it is stored at
+1/8 of the atlas size (same UVs; rectangles are 8-aligned); a slot that is constant
+everywhere is dropped for a factor (:func:`shrink_constant_maps`).  Base colour keeps
+the atlas's size.
+
+Closed surfaces under REPEAT whose seam vertex is shared (an eyeball's last column
+running u 0.96 -> 0) get their seam corners moved one tile over, duplicating those
+vertices, so the seam triangles sample the short way (:func:`unwrap_seams`).
 
 Atlas size: the smallest power-of-two size up to ``max_size`` at which every chart
 keeps ``min_density`` of its source texel density; if none does, the largest size
@@ -112,6 +120,7 @@ class Atlas:
     factors: dict[str, object]
     scale: float
     report: list[dict]
+    sizes: dict[str, tuple[int, int]] = field(default_factory=dict)  # slot -> (w, h); constant maps are smaller
 
 
 # ------------------------------------------------------------------ colour helpers
@@ -479,6 +488,86 @@ def _nearest_fill(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return iy, ix
 
 
+# -------------------------------------------------------------------------- seams
+def unwrap_seams(
+    uv: np.ndarray, triangles: np.ndarray, positions: np.ndarray, wrap: tuple[int, int]
+) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+    """Split a repeating texture's seam so that triangles across it span the short way.
+
+    A closed surface (an eyeball, a tongue, a lash tube) whose UVs run once around a
+    REPEAT axis often shares the seam vertex between the first and the last column:
+    the last column's triangles then run from u = 0.96 back to u = 0, through the
+    whole texture.  The source renders that as a mip-averaged smear of its whole
+    texture (huge derivatives); in an atlas box the same derivatives pick a mip level
+    that averages in the neighbouring charts.  Moving the seam-side corners one tile
+    over (u = 1.0 instead of 0) makes those triangles sample what the artist meant, and
+    the box then spans the whole tile, which REPEAT sampling bakes out.
+
+    A triangle counts as crossing the seam along an axis when the axis repeats, the
+    part's UVs stay within one tile along it (a closed surface, not a tiled chart), the
+    triangle spans more than half a tile, and the move brings its texel density (UV per world
+    length) at least 2x closer to the part's median: a tiled pattern's legitimately
+    big triangles already have the typical density and the move would spoil it.
+
+    Returns
+    -------
+    (vmap, triangles, uv)
+        ``vmap`` gives the source vertex of every output vertex (the first ``n`` are the
+        source's own, the duplicates follow), or ``None`` (and the inputs unchanged)
+        when nothing crosses a seam.
+    """
+    tris = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    if len(tris) == 0 or len(positions) != len(uv):
+        return None, tris, uv
+    p = np.asarray(positions, dtype=np.float64)[tris]
+    world = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+
+    def density(c: np.ndarray) -> np.ndarray:
+        e1, e2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        return np.sqrt(area / np.where(world > 0, world, 1.0))
+
+    corner = uv[tris].astype(np.float64)  # (t, 3, 2)
+    shift = np.zeros(corner.shape, dtype=np.int64)
+    for ax in (0, 1):
+        if wrap[ax] != REPEAT:
+            continue
+        c = corner[:, :, ax]
+        if c.max() - c.min() > 1.0 + 1e-6:
+            continue  # a tiled chart runs on across tiles: a wide triangle there is meant
+        span = c.max(1) - c.min(1)
+        cand = (span > 0.5) & (world > 0)
+        if not cand.any():
+            continue
+        d0 = density(corner + shift)
+        typical = d0[~cand & (world > 0) & (d0 > 0)]
+        if not len(typical):
+            continue
+        med = float(np.median(typical))
+        low = c < ((c.max(1) + c.min(1)) / 2)[:, None]
+        trial = shift.copy()
+        trial[:, :, ax] += low
+        moved = corner + trial
+        d1 = density(moved)
+        new_span = moved[:, :, ax].max(1) - moved[:, :, ax].min(1)
+        with np.errstate(divide="ignore"):
+            before = np.abs(np.log(np.maximum(d0, 1e-30) / med))
+            after = np.abs(np.log(np.maximum(d1, 1e-30) / med))
+        fix = cand & (new_span < 0.5) & (d1 > 0) & (after < before - math.log(2.0))
+        shift[fix] = trial[fix]
+    if not shift.any():
+        return None, tris, uv
+    n = len(uv)
+    moved_corner = shift.any(axis=2).reshape(-1)
+    keys = np.concatenate([tris.reshape(-1, 1), shift.reshape(-1, 2)], axis=1)[moved_corner]
+    uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+    flat = tris.reshape(-1).copy()
+    flat[moved_corner] = n + inv.reshape(-1)
+    vmap = np.concatenate([np.arange(n), uniq[:, 0]])
+    new_uv = np.concatenate([uv, uv[uniq[:, 0]] + uniq[:, 1:]], axis=0)
+    return vmap, flat.reshape(-1, 3), new_uv
+
+
 # ----------------------------------------------------------------------- building
 class AtlasError(ValueError):
     """The atlas cannot be built with these options (message for the op to prefix)."""
@@ -526,6 +615,8 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
     palette_index: dict[tuple, int] = {}
     box_index: dict[int, int] = {}
     notes: list[list[str]] = [[] for _ in parts]
+    parts = list(parts)
+    seam: dict[int, np.ndarray] = {}  # part -> source vertex of each of its (seam-split) vertices
 
     for pi, part in enumerate(parts):
         m = part.material
@@ -547,6 +638,13 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
             chart_of[pi] = ci
             continue
         luv = _apply(texture_transform(lref), raw.astype(np.float64))
+        seam_vmap, seam_tris, luv = unwrap_seams(luv, part.triangles, part.positions, cache.wrap(lref.index))
+        if seam_vmap is not None:
+            # the part's vertices from here on: seam vertices duplicated, one copy a tile over
+            notes[pi].append(f"{len(seam_vmap) - len(part.positions)} seam vertices duplicated so wrapping triangles sample the short way")
+            part = AtlasPart(part.name, part.material, part.material_index, seam_tris, part.positions[seam_vmap], {})
+            parts[pi] = part
+            seam[pi] = seam_vmap
         layout_uv[pi] = luv
         used = np.unique(part.triangles.reshape(-1))
         umin, umax = luv[used].min(0), luv[used].max(0)
@@ -627,7 +725,7 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
                 luv = layout_uv[pi]
                 new = np.stack([(ox + (luv[:, 0] - u0) / su) / W, (oy + (luv[:, 1] - v0) / sv) / H], axis=1)
                 n = len(luv)
-                layouts[pi] = PartLayout("box", new.astype(np.float32), np.arange(n), parts[pi].triangles, rect, s, ch.source_size, notes[pi])
+                layouts[pi] = PartLayout("box", new.astype(np.float32), seam.get(pi, np.arange(n)), parts[pi].triangles, rect, s, ch.source_size, notes[pi])
             continue
         # unwrap
         un = ch.unwrap
@@ -649,7 +747,8 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
             uvmap = uvmap[ny, nx]
         _fill_rect(images, ch, parts, uvmap.reshape(-1, 2), rect, asset, cache, s)
         new = np.stack([tex_xy[:, 0] / W, tex_xy[:, 1] / H], axis=1)
-        layouts[pi] = PartLayout("unwrap", new.astype(np.float32), un["vmap"], tris, rect, s * un["base_density"], ch.source_size, notes[pi])
+        vmap = seam[pi][un["vmap"]] if pi in seam else un["vmap"]
+        layouts[pi] = PartLayout("unwrap", new.astype(np.float32), vmap, tris, rect, s * un["base_density"], ch.source_size, notes[pi])
 
     used = np.zeros((H, W), bool)
     for ci, ch in enumerate(charts):
@@ -662,6 +761,8 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
         ny, nx = _nearest_fill(used)
         for slot in images:
             images[slot] = images[slot][ny, nx]
+    factors = dict(factors)
+    sizes = shrink_constant_maps(images, parts, factors, pad)
     report = []
     for pi, lay in enumerate(layouts):
         report.append(
@@ -674,7 +775,62 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
                 "notes": lay.notes,
             }
         )
-    return Atlas(W, H, images, layouts, factors, s, report)
+    return Atlas(W, H, images, layouts, factors, s, report, sizes)
+
+
+def constant_map_factor(padding: int) -> int:
+    """Downscale factor for maps that hold one constant per chart.
+
+    Rectangles are aligned to ``ALIGN`` texels, so any power of two up to ``ALIGN``
+    keeps every rectangle a whole number of texels (block averaging is exact inside
+    it); UVs lie at least ``padding`` texels inside their rectangle, so bilinear reads
+    stay inside it while ``padding / factor >= 0.5``.
+    """
+    f = 1
+    while f * 2 <= ALIGN and f * 2 <= 2 * padding:
+        f *= 2
+    return f
+
+
+def _is_textured(m: Material, slot: str) -> bool:
+    return slot in m.texture_refs()
+
+
+def shrink_constant_maps(images: dict[str, np.ndarray], parts: list[AtlasPart], factors: dict, padding: int) -> dict[str, tuple[int, int]]:
+    """Drop constant maps into factors and store per-chart-constant maps at low resolution.
+
+    A metallic-roughness map made only because factor-only sources disagree (skin
+    0.62, eyes 0.15) holds one value per chart: at the atlas's full size it would cost
+    as much GPU memory as the base colour (2048^2 RGBA8 + mips = 21 MiB) for a few
+    dozen distinct texels.  The UV layout is shared, so the same map at 1/8 of the
+    size reads the same values (see :func:`constant_map_factor`).  A map that is one
+    constant everywhere is dropped and its value becomes the material's factor.  Base
+    colour always stays at the atlas's density.  Edits ``images`` and ``factors``;
+    returns each kept slot's (width, height).
+    """
+    f = constant_map_factor(padding)
+    for slot in [k for k in images if k != "baseColorTexture"]:
+        img = images[slot]
+        flat = img.reshape(-1, 4)
+        lo, hi = flat.min(0), flat.max(0)
+        if (hi - lo).max() <= 1.0 / 255:  # within one 8-bit step: constant once encoded
+            v = (lo + hi) / 2
+            if slot == "metallicRoughnessTexture":
+                factors["roughness_factor"], factors["metallic_factor"] = float(v[1]), float(v[2])
+                del images[slot]
+            elif slot == "emissiveTexture":
+                factors["emissive_factor"] = tuple(float(x) for x in srgb_to_linear(v[:3]))
+                del images[slot]
+            elif slot == "normalTexture" and np.allclose(v[:3], (0.5, 0.5, 1.0), atol=1 / 255):
+                del images[slot]
+            elif slot == "occlusionTexture" and v[0] >= 1 - 1 / 255:
+                del images[slot]
+            if slot not in images:
+                continue
+        if f > 1 and not any(_is_textured(p.material, slot) for p in parts):
+            h, w = img.shape[:2]
+            images[slot] = img.reshape(h // f, f, w // f, f, 4).mean(axis=(1, 3))
+    return {k: (v.shape[1], v.shape[0]) for k, v in images.items()}
 
 
 def _fill_rect(images, ch: _Chart, parts, texel_uv: np.ndarray, rect, asset: Asset, cache: _ImageCache, s: float) -> None:

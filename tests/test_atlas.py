@@ -184,3 +184,93 @@ def test_rasterize_covers_triangle_interior():
     assert np.allclose(b.sum(1), 1) and (b[inside] >= 0).all() and (b.min(1) > -0.2).all()
     assert not inside[: (~inside).sum()].any()  # outside texels come first
     assert ((ix + 0.5 - 1) + (iy + 0.5 - 1) <= 8 + 1.1).all()  # never far outside the hypotenuse
+
+
+def _ring(cols: int = 24, rows: int = 6):
+    """A closed cylinder whose seam vertex is shared: the last column runs u = (cols-1)/cols -> 0."""
+    ang = np.arange(cols) / cols * 2 * np.pi
+    z = np.linspace(0, 1, rows)
+    pos = np.stack([np.repeat(np.cos(ang)[None], rows, 0), np.repeat(np.sin(ang)[None], rows, 0), np.repeat(z[:, None], cols, 1)], axis=2).reshape(-1, 3)
+    uv = np.stack([np.repeat((np.arange(cols) / cols)[None], rows, 0), np.repeat(z[:, None], cols, 1)], axis=2).reshape(-1, 2)
+    tris = []
+    for r in range(rows - 1):
+        for c in range(cols):
+            a, b = r * cols + c, r * cols + (c + 1) % cols
+            tris += [[a, b, a + cols], [b, b + cols, a + cols]]
+    return pos, uv, np.array(tris, np.int64)
+
+
+def test_base_colour_at_every_vertex_and_inside_seam_triangles_matches_source(rng):
+    """Every merged part's atlas colour equals its source's, also across a REPEAT seam.
+
+    The seam triangles of a closed surface run back through the whole texture (u 0.96 -> 0);
+    under REPEAT the short way (0.96 -> 1.0) is meant.  Sampled at every vertex and inside
+    every triangle, the atlas must give the source's colour the short way round.
+    """
+    a = Asset()
+    tex = _quantised(_pattern(64, 64, 3))
+    other = _quantised(_pattern(32, 32, 5))
+    it, io = _add_texture(a, tex), _add_texture(a, other)
+    a.materials = [Material("eye", base_color_texture=TextureRef(it)), Material("skin", base_color_texture=TextureRef(io))]
+    pos, uv, tris = _ring()
+    parts = [atl.AtlasPart("eye", a.materials[0], 0, tris, pos, {0: uv}), _part("skin", a.materials[1], 1)]
+    at = atl.build_atlas(a, parts)
+    img = at.images["baseColorTexture"]
+    lay = at.layouts[0]
+    assert len(lay.vmap) > len(pos) and any("seam" in n for n in at.report[0]["notes"])
+    assert np.array_equal(lay.vmap[: len(pos)], np.arange(len(pos)))
+    # every vertex (seam copies included) keeps its source colour
+    got = atl.sample_bilinear(img, lay.uv.astype(np.float64), atl.CLAMP, atl.CLAMP)
+    want = _src_colour(tex, uv[lay.vmap])
+    assert np.abs(got - want).max() < 0.02
+    # inside every triangle: source sampled the short way round (unwrapped corner UVs)
+    t = np.repeat(np.arange(len(lay.triangles)), 8)
+    b = rng.dirichlet([1, 1, 1], len(t))
+    old = uv[lay.vmap][lay.triangles[t]].copy()
+    ref = old[:, :1, 0]
+    old[:, :, 0] += np.round(ref - old[:, :, 0])  # each corner the short way from the first
+    new = np.einsum("nk,nkc->nc", b, lay.uv[lay.triangles[t]].astype(np.float64))
+    want = _src_colour(tex, np.einsum("nk,nkc->nc", b, old))
+    got = atl.sample_bilinear(img, new, atl.CLAMP, atl.CLAMP)
+    assert np.abs(got - want).max() < 0.03
+    # the geometry is the same surface: every new triangle is a source triangle
+    assert np.array_equal(lay.vmap[lay.triangles], tris)
+
+
+def test_seams_are_left_alone_without_repeat_and_on_tiled_charts():
+    pos, uv, tris = _ring()
+    assert atl.unwrap_seams(uv, tris, pos, (atl.CLAMP, atl.CLAMP))[0] is None
+    vm, _, _ = atl.unwrap_seams(uv, tris, pos, (atl.REPEAT, atl.REPEAT))
+    assert vm is not None and len(vm) - len(pos) == 6  # one seam column duplicated
+    # a tiled chart (UVs over 3 tiles) with a legitimately wide triangle stays as it is
+    gpos, guv, gtris = grid(4, 4)
+    assert atl.unwrap_seams(guv.astype(np.float64) * 3.0, gtris, gpos, (atl.REPEAT, atl.REPEAT))[0] is None
+
+
+def test_per_part_constant_maps_are_small_and_constant_maps_dropped():
+    """Factor-only roughness that differs per part lives in a 1/8-size map; a constant map becomes factors."""
+    a = Asset()
+    ta, tb = _add_texture(a, _quantised(_pattern(256, 256, 1))), _add_texture(a, _quantised(_pattern(128, 128, 2)))
+    flat = np.zeros((16, 16, 4), np.float32)
+    flat[...] = (0.5, 0.5, 1.0, 1.0)
+    tn = _add_texture(a, flat)
+    a.materials = [
+        Material("skin", base_color_texture=TextureRef(ta), roughness_factor=0.62, metallic_factor=0.0, normal_texture=TextureRef(tn)),
+        Material("eye", base_color_texture=TextureRef(tb), roughness_factor=0.15, metallic_factor=0.0),
+        Material("cloth", base_color_factor=(0.2, 0.3, 0.4, 1.0), roughness_factor=0.9, metallic_factor=0.0),
+    ]
+    parts = [_part("skin", a.materials[0], 0), _part("eye", a.materials[1], 1), _part("cloth", a.materials[2], 2)]
+    at = atl.build_atlas(a, parts)
+    base = at.images["baseColorTexture"]
+    mr = at.images["metallicRoughnessTexture"]
+    assert base.shape[:2] == (at.height, at.width)
+    assert mr.shape[:2] == (at.height // 8, at.width // 8) and at.sizes["metallicRoughnessTexture"] == (at.width // 8, at.height // 8)
+    for lay, rough in zip(at.layouts, (0.62, 0.15, 0.9)):
+        got = atl.sample_bilinear(mr, lay.uv.astype(np.float64), atl.CLAMP, atl.CLAMP)
+        assert np.allclose(got[:, 1:3], [rough, 0.0], atol=1e-6)
+    assert "normalTexture" not in at.images  # a flat normal map everywhere says nothing
+    # all parts agree on everything but base colour: no metallic-roughness map, factors instead
+    for m in a.materials:
+        m.roughness_factor = 0.5
+    at2 = atl.build_atlas(a, parts)
+    assert set(at2.images) == {"baseColorTexture"} and at2.factors["roughness_factor"] == 0.5

@@ -376,3 +376,30 @@ def test_alpha_parts_merge_as_double_sided_unless_disabled():
     b = build()
     merge.run(b, b.submeshes(), merge.Options(op="merge", alpha_double_sided=False), OpContext())
     assert len(b.submeshes()) == 2
+
+
+def test_factor_only_roughness_map_is_small_next_to_a_full_size_occlusion_map(tmp_path):
+    """Per-part roughness constants go in a 1/8-size map; a textured occlusion map stays full size (no ORM packing)."""
+    from pipeline.images import image_size
+    from tests.test_atlas import _add_texture, _pattern, _quantised
+
+    a = _rig()
+    tex = _quantised(_pattern(256, 128, 1))
+    occ = _quantised(_pattern(256, 128, 2))
+    a.materials[1].base_color_texture = TextureRef(_add_texture(a, tex))
+    a.materials[1].occlusion_texture = TextureRef(_add_texture(a, occ))
+    for m, r in zip(a.materials, (0.3, 0.6, 0.9)):
+        m.roughness_factor, m.metallic_factor = r, 0.0
+    m = _run(a)
+    sizes = m["atlases"][0]["slot_sizes"]
+    w, h = sizes["baseColorTexture"]
+    assert sizes["occlusionTexture"] == [w, h] and sizes["metallicRoughnessTexture"] == [w // 8, h // 8]
+    path = tmp_path / "merged.glb"
+    gltf_io.save(a, path)
+    b = gltf_io.load(path)
+    mats = {b.materials[b.primitive(s).material].name: b.materials[b.primitive(s).material] for s in b.submeshes()}
+    mat = next(iter(mats.values()))
+    mr, oc = mat.metallic_roughness_texture, mat.occlusion_texture
+    assert mr is not None and oc is not None and mr.index != oc.index
+    assert image_size(b.images[b.textures[mr.index].source].data) == (w // 8, h // 8)
+    assert m["texture_bytes_after"] < 2.2 * w * h * 4 * 4 / 3  # base colour + occlusion + a small map

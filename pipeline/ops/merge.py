@@ -413,7 +413,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
                     if uvk in p.attrs:
                         p.attrs["TANGENT"] = _tangents(p.attrs["POSITION"], p.attrs["NORMAL"], p.attrs[uvk], p.triangles)
                 vm = lay.vmap
-                if lay.method == "unwrap":
+                if lay.method == "unwrap" or len(vm) != len(p.attrs["POSITION"]):  # re-charted or seam-split
                     p.attrs = {k: v[vm] for k, v in p.attrs.items()}
                     p.targets = [{k: v[vm] for k, v in t.items()} for t in p.targets]
                     p.triangles = lay.triangles
@@ -525,7 +525,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     }
     if atlases:
         metrics["atlases"] = [
-            {"alpha_mode": k[0], "width": at.width, "height": at.height, "density_scale": round(float(at.scale), 4), "slots": sorted(at.images)} for k, (at, _, _) in atlases.items()
+            {"alpha_mode": k[0], "width": at.width, "height": at.height, "density_scale": round(float(at.scale), 4), "slots": sorted(at.images), "slot_sizes": {k2: list(v) for k2, v in sorted(at.sizes.items())}} for k, (at, _, _) in atlases.items()
         ]
         metrics["texel_density"] = [r for at, _, _ in atlases.values() for r in at.report]
     return metrics
@@ -615,7 +615,7 @@ def _add_atlas_textures(asset: Asset, atlas: atl.Atlas, opaque_only: bool, name:
         return out
     asset.samplers.append(Sampler(mag_filter=9729, min_filter=9987, wrap_s=atl.CLAMP, wrap_t=atl.CLAMP, name=f"{name}_atlas"))
     smp = len(asset.samplers) - 1
-    if "occlusionTexture" in images and "metallicRoughnessTexture" in images:
+    if "occlusionTexture" in images and "metallicRoughnessTexture" in images and images["occlusionTexture"].shape == images["metallicRoughnessTexture"].shape:
         orm = images.pop("metallicRoughnessTexture").copy()
         orm[..., 0] = images.pop("occlusionTexture")[..., 0]
         images["orm"] = orm
