@@ -126,12 +126,28 @@ class PoseTrack:
         ``normalize=False`` returns the unnormalised blend, for callers that normalise
         anyway after multiplying (the noise), which saves a pass over the joints.
         """
-        alpha = self.alpha_scalar
+        t = float(t)  # numpy scalars (np.arange frame times) are slow in scalar arithmetic
         rows, al = [], []
-        for off, rate in zip(group_offsets, group_rates):
-            k, _k1, a = alpha(t + off, rate)
-            rows.append(k)
-            al.append(a)
+        if self._shaped or self.kind != "ease":
+            alpha = self.alpha_scalar
+            for off, rate in zip(group_offsets, group_rates):
+                k, _k1, a = alpha(t + off, rate)
+                rows.append(k)
+                al.append(a)
+        else:  # alpha_scalar inlined for the default easing (nine clocks a frame)
+            times, leave, dur, kmax, t0 = self._times, self._leave, self._dur, self.K - 1, self._times[0]
+            bis = bisect.bisect_right
+            for off, rate in zip(group_offsets, group_rates):
+                tg = t + off
+                k = bis(times, tg) - 1
+                k = 0 if k < 0 else (kmax if k > kmax else k)
+                rows.append(k)
+                if tg < t0:
+                    al.append(0.0)
+                    continue
+                u = (tg - leave[k]) / dur[k] / rate
+                u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
+                al.append(u * u * u * (u * (u * 6.0 - 15.0) + 10.0))
         # the per-joint gather rows only change when a clock crosses a key: cache them
         # (keyed by the group array's id; the entry keeps that array alive so the id stays its own)
         key = (id(group_of), *rows)
@@ -150,6 +166,7 @@ class PoseTrack:
 
     def alpha_scalar(self, t: float, rate: float = 1.0) -> tuple[int, int, float]:
         """``(k, k1, alpha)`` for one clock, in plain floats (the per-frame IK path)."""
+        t = float(t)  # a numpy scalar here would make every downstream float op several times slower
         k = bisect.bisect_right(self._times, t) - 1
         k = 0 if k < 0 else (self.K - 1 if k > self.K - 1 else k)
         k1 = k + 1 if k + 1 < self.K else k

@@ -448,19 +448,30 @@ class Animator:
         self._scatter_cache: dict = {}
 
     def _targets_at(self, t: float) -> dict:
+        t = float(t)
         v = self.track.eval_values(self.target_values, t)
         return {"left": (v[0], v[1], v[2]), "right": (v[3], v[4], v[5])}
 
     def pose_ik(self, t: float) -> np.ndarray:
         """Per-frame IK: Cartesian target interpolation, spine + IK solved every frame."""
+        # frame times usually come from np.arange / np.linspace: a numpy scalar would turn every
+        # float of the solve into a numpy scalar, each operation about ten times slower
+        t = float(t)
         arm_dt, spine_dt, sh_dt, staggered = self._ik_dt
         # wrist targets and hand rotations share the arm's clock: one lookup, one row
         k, k1, a = self.track.alpha_scalar(t + arm_dt)
         v = [x + a * (y - x) for x, y in zip(self._ik_rows[k], self._ik_rows[k1])]
         A = {"left": (v[0], v[1], v[2]), "right": (v[3], v[4], v[5])}
         if staggered:
-            spine_A = self._targets_at(t + spine_dt)
-            sh_A = self._targets_at(t + sh_dt)
+            alpha, rows = self.track.alpha_scalar, self.target_values
+            k, k1, a = alpha(t + spine_dt)
+            r0, r1 = rows[k], rows[k1]
+            v0 = [x + a * (y - x) for x, y in zip(r0, r1)]
+            k, k1, a = alpha(t + sh_dt)
+            r0, r1 = rows[k], rows[k1]
+            v1 = [x + a * (y - x) for x, y in zip(r0, r1)]
+            spine_A = {"left": (v0[0], v0[1], v0[2]), "right": (v0[3], v0[4], v0[5])}
+            sh_A = {"left": (v1[0], v1[1], v1[2]), "right": (v1[3], v1[4], v1[5])}
         else:
             spine_A = sh_A = A
         hand_rot = {}
@@ -501,6 +512,7 @@ class Animator:
         """Local deltas ``(J, 4)`` of the driven joints at time ``t`` seconds."""
         if self.opts.interpolation == "ik":
             return self.pose_ik(t)
+        t = float(t)
         if not self.noise.active:
             return self.track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of)
         return self.noise.apply(self.track.eval_groups(t, self._clock_off, self._clock_rate, self._clock_of, normalize=False), t)
