@@ -102,7 +102,7 @@ def _knn_distance(q: np.ndarray, p: np.ndarray, t: np.ndarray, cent: np.ndarray,
     return d.reshape(len(q), k).min(axis=1)
 
 
-def distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: int = 8, exact: bool = True, chunk: int = 8192) -> np.ndarray:
+def distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: int = 8, exact: bool | str = True, chunk: int = 8192) -> np.ndarray:
     """Distance from each ``q`` to the surface ``(points, tris)``.
 
     The ``k`` triangles with the nearest centroids give an upper bound ``d``; that alone
@@ -111,6 +111,10 @@ def distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: 
     grouped by radius ``r`` (largest centroid-to-corner distance, classes a factor 2
     apart) and every triangle of a class whose centroid lies within ``d + r_class`` is
     checked, which cannot miss the closest one.
+
+    ``exact="max"`` refines only the points that could hold the maximum (largest upper
+    bounds first, until the next bound is below the exact maximum found): the max is
+    exact and cheap, other points keep their upper bound (what a Hausdorff max needs).
     """
     p = np.asarray(points, dtype=np.float64)
     t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
@@ -120,6 +124,18 @@ def distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, k: 
     cent = p[t].mean(axis=1)
     d = _knn_distance(q, p, t, cent, k)
     if not exact:
+        return d
+    if exact == "max":
+        order = np.argsort(-d, kind="stable")
+        best = -np.inf
+        start = 0
+        step = 256
+        while start < len(order) and d[order[start]] > best:
+            idx = order[start : start + step]
+            d[idx] = distance_to_surface(q[idx], p, t, k=k, exact=True, chunk=chunk)
+            best = max(best, float(d[idx].max()))
+            start += step
+            step *= 2
         return d
     rad = np.linalg.norm(p[t] - cent[:, None, :], axis=2).max(axis=1)
     cls = np.floor(np.log2(np.maximum(rad, 1e-12) / max(rad.max(), 1e-12))).astype(np.int64)
@@ -201,9 +217,15 @@ def hausdorff(
             return {"mean": float("inf"), "max": float("inf"), "mean_rel": float("inf"), "max_rel": float("inf"), "diagonal": diag}
         sa = sample_surface(points_a, tris_a, samples, seed)
         sb = sample_surface(points_b, tris_b, samples, seed + 1)
-        dab = distance_to_surface(sa, points_b, tris_b)
-        dba = distance_to_surface(sb, points_a, tris_a)
-        mean = float((dab.sum() + dba.sum()) / (len(dab) + len(dba)))
+        # the max is exact over every sample; the mean is exact on a random subset of
+        # them (samples are random, so it is unbiased), since the upper bounds that
+        # suffice for the max overstate thin triangles' distances by ~30% on hair.
+        dab = distance_to_surface(sa, points_b, tris_b, exact="max")
+        dba = distance_to_surface(sb, points_a, tris_a, exact="max")
+        m = min(2000, len(sa), len(sb))
+        ea = distance_to_surface(sa[:m], points_b, tris_b, exact=True)
+        eb = distance_to_surface(sb[:m], points_a, tris_a, exact=True)
+        mean = float((ea.sum() + eb.sum()) / (len(ea) + len(eb)))
         mx = float(max(dab.max(), dba.max()))
     else:
         raise ValueError(f"hausdorff: unknown method {method!r} (use 'fast' or 'meshlab')")
