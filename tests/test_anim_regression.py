@@ -101,3 +101,26 @@ def test_makehuman_poses_match_reference(makehuman):
 
 def test_makehuman_ik_and_spine_match_reference(makehuman):
     _ik_and_spine(*makehuman)
+
+
+def test_vectorised_noise_matches_its_plain_definition(synthetic):
+    """``NoiseField.quats`` / ``apply`` (tabulated gradients, folded gains, one normalisation)
+    against the noise written out from ``rotvec``: h = M/2 (amp * perlin), q = (h, 1) / |(h, 1)|."""
+    from pipeline.anim.noise import NoiseConfig, NoiseField
+    from pipeline.anim.runtime import driven_roles
+
+    sk, _ = synthetic
+    roles = driven_roles(sk)
+    nodes = [sk.roles[r] for r in roles]
+    nf = NoiseField(sk, nodes, roles, NoiseConfig(seed=5), idle_sides={"left"})
+    rng = np.random.default_rng(2)
+    base = Q.qnormalize(rng.normal(size=(len(nodes), 4)))
+    for t in (0.0, 0.37, 1.9, 12.25, 301.0):
+        r = nf.rotvec(t)
+        h = np.einsum("jab,jb->ja", nf.M_half, r)
+        ref = np.concatenate([h, np.ones((len(h), 1))], axis=1) / np.sqrt(1.0 + (h * h).sum(1))[:, None]
+        assert np.abs(nf.quats(t) - ref).max() < TOL
+        got = nf.apply(base, t)
+        want = Q.qmul(base, ref)
+        assert np.abs(got - want).max() < TOL
+        assert np.abs(np.linalg.norm(got, axis=1) - 1.0).max() < 1e-12
