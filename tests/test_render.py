@@ -209,3 +209,21 @@ def test_render_cli_writes_one_png_per_view(skinned_asset, tmp_path, capsys):
     assert main(["render", str(glb), "--view", "selfie", "--out", str(out)]) == 2
     assert "unknown view 'selfie'" in capsys.readouterr().err
     assert main(["render", str(glb), "--rig", "studio", "--out", str(out)]) == 2
+
+
+def test_blend_materials_always_draw_in_the_transparent_pass():
+    """A BLEND card whose texture has no fully clear texel is still drawn after opaque meshes.
+
+    pyrender would otherwise sort it among opaque meshes by centre distance, and skin drawn
+    after it would vanish behind its translucent pixels (eyes darkened by lash cards).
+    """
+    from pipeline.render.scene import build_scene
+
+    rgba = np.full((4, 4, 4), 0.5, np.float32)  # alpha 0.5 everywhere, no texel at 0
+    a = _quad(Material(name="lash", alpha_mode="BLEND", double_sided=True), texture_rgba=rgba)
+    scene, _ = build_scene(a)
+    meshes = [n.mesh for n in scene.mesh_nodes]
+    assert meshes and all(m.is_transparent for m in meshes)
+    b = _quad(Material(name="skin"), texture_rgba=np.concatenate([rgba[..., :3], np.ones((4, 4, 1), np.float32)], axis=2))
+    scene, _ = build_scene(b)
+    assert not any(n.mesh.is_transparent for n in scene.mesh_nodes)

@@ -153,6 +153,12 @@ class _MaterialCache:
             doubleSided=bool(m.double_sided),
             **kw,
         )
+        if mode == "BLEND":
+            # pyrender calls a material transparent only when its texture has a texel with
+            # alpha exactly 0; otherwise a BLEND card is drawn among the opaque meshes, in
+            # centre-distance order, and skin drawn after it fails the depth test behind it.
+            # glTF draws BLEND after opaque, so force the transparent pass.
+            mat._compute_transparency = lambda: True
         self.cache[index] = (mat, mode)
         return self.cache[index]
 
