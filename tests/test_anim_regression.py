@@ -115,7 +115,7 @@ def test_vectorised_noise_matches_its_plain_definition(synthetic):
     nf = NoiseField(sk, nodes, roles, NoiseConfig(seed=5), idle_sides={"left"})
     rng = np.random.default_rng(2)
     base = Q.qnormalize(rng.normal(size=(len(nodes), 4)))
-    for t in (0.0, 0.37, 1.9, 12.25, 301.0):
+    for t in (0.0, 0.37, 1.9, 12.25, 301.0, -3.3):
         r = nf.rotvec(t)
         h = np.einsum("jab,jb->ja", nf.M_half, r)
         ref = np.concatenate([h, np.ones((len(h), 1))], axis=1) / np.sqrt(1.0 + (h * h).sum(1))[:, None]

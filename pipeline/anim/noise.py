@@ -96,9 +96,8 @@ class Perlin1D:
         i0 = np.floor(x)
         f = x - i0
         i = i0.astype(np.intp)
-        i &= 255
-        g0 = self.g0.take(i)
-        g1 = self.g1.take(i)
+        g0 = self.g0.take(i, mode="wrap")  # wrap = i mod 256 = i & 255, one call fewer
+        g1 = self.g1.take(i, mode="wrap")
         u = f * 6.0
         u -= 15.0
         u *= f

@@ -140,6 +140,25 @@ class FrameSolver:
         for s, arm in self.arms.items():
             par = int(sk.parents[arm.upper])
             self.upper_t[s] = tuple(float(v) * float(world_scale[par]) for v in sk.rest_t[arm.upper])
+        # the per-frame walk: the hips are never posed by the solver, so unless a caller poses
+        # them their step is a constant start; a limb's trailing rest step folds into the
+        # shoulder offset (S = p + R (t_n + q_n t_upper), parent rotation R q_n)
+        self._hips = hips
+        if self.trunk and self.trunk[0][0] == hips:
+            self._fast_base = self._walk(self.base_pos, self.base_rot, self.trunk[:1], {})
+            self._fast_trunk = self.trunk[1:]
+        else:
+            self._fast_base = (self.base_pos, self.base_rot)
+            self._fast_trunk = self.trunk
+        self._fast_limbs = {}
+        for s in SIDES:
+            st = self.limbs[s]
+            if st and st[-1][0] is None:
+                _n, t_n, q_n = st[-1]
+                o = Q.prot(q_n, self.upper_t[s])
+                self._fast_limbs[s] = (st[:-1], (t_n[0] + o[0], t_n[1] + o[1], t_n[2] + o[2]), q_n)
+            else:
+                self._fast_limbs[s] = (st, self.upper_t[s], None)
 
     @staticmethod
     def _walk(pos, rot, steps, deltas):
@@ -166,12 +185,20 @@ class FrameSolver:
     def shoulders(self, deltas: dict) -> dict:
         """Per side: world position of the upper-arm joint and world rotation of its parent."""
         walk = self._walk
-        pos, rot = walk(self.base_pos, self.base_rot, self.trunk, deltas)
         out = {}
+        if self._hips in deltas:
+            pos, rot = walk(self.base_pos, self.base_rot, self.trunk, deltas)
+            for s in SIDES:
+                p, r = walk(pos, rot, self.limbs[s], deltas)
+                off = Q.prot(r, self.upper_t[s])
+                out[s] = ((p[0] + off[0], p[1] + off[1], p[2] + off[2]), r)
+            return out
+        pos, rot = walk(*self._fast_base, self._fast_trunk, deltas)
         for s in SIDES:
-            p, r = walk(pos, rot, self.limbs[s], deltas)
-            off = Q.prot(r, self.upper_t[s])
-            out[s] = ((p[0] + off[0], p[1] + off[1], p[2] + off[2]), r)
+            steps, t_s, q_n = self._fast_limbs[s]
+            p, r = walk(pos, rot, steps, deltas)
+            off = Q.prot(r, t_s)
+            out[s] = ((p[0] + off[0], p[1] + off[1], p[2] + off[2]), r if q_n is None else pmul(r, q_n))
         return out
 
     def shoulder(self, side: str, deltas: dict):
