@@ -12,8 +12,12 @@ when ../shared/assets is absent):
   every driven joint, noise).
 
 Prints median and minimum microseconds per frame (the machine is shared, so the
-minimum is the better estimate of the code's own cost) and the ratio to the
-100 us goal.  Usage: ``python bench/anim.py [--frames N]``.
+minimum is the better estimate of the code's own cost) and both as ratios to the
+100 us goal.  Frame times are numpy scalars from ``np.linspace``, as the
+``animate`` command's are from ``np.arange`` (the runtime converts them to floats:
+numpy-scalar arithmetic made the per-frame solve about twice as slow).  The last
+row, a fixed tiny numpy product, shows how loaded the machine was during the run.
+Usage: ``python bench/anim.py [--frames N] [--clip NAME]``.
 """
 
 from __future__ import annotations
@@ -81,9 +85,9 @@ def main() -> int:
     ref = timeit(lambda _: x @ x.T, ts)
     print(f"anim runtime per-frame cost: {label}, {len(an.nodes)} driven joints, clip {clip.name}, {args.frames} frames x 5")
     print(f"python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}")
-    print(f"{'path':40s} {'median us':>10s} {'p10 us':>8s} {'min us':>8s} {'min/100us':>10s}")
+    print(f"{'path':40s} {'median us':>10s} {'p10 us':>8s} {'min us':>8s} {'med/100us':>10s} {'min/100us':>10s}")
     for name, (med, mn, p10) in rows:
-        print(f"{name:40s} {med:10.1f} {p10:8.1f} {mn:8.1f} {mn / 100.0:10.2f}")
+        print(f"{name:40s} {med:10.1f} {p10:8.1f} {mn:8.1f} {med / 100.0:10.2f} {mn / 100.0:10.2f}")
     print(f"{'(reference: one 46x4 numpy matmul)':40s} {ref[0]:10.1f} {ref[2]:8.1f} {ref[1]:8.1f}")
     return 0
 
