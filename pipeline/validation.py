@@ -28,6 +28,7 @@ import re
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from pipeline.asset import Asset
@@ -127,6 +128,33 @@ def _morph_names(asset: Asset) -> set[str]:
     return {n for m in asset.meshes for n in (m.target_names or [])}
 
 
+def rotation_pose(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses"):
+    """World matrices for ``rotate:<joint>:<x|y|z>:<degrees>[;...]`` (rotations about joint-local axes).
+
+    Sign poses need not open the jaw or turn the head, yet the open mouth (tongue, the
+    inside of the teeth card) and a head turn are what NMS and decimation must survive.
+    """
+    from scipy.spatial.transform import Rotation
+
+    local: dict[int, np.ndarray] = {}
+    for part in spec.split(";"):
+        bits = part.strip().split(":")
+        if len(bits) != 4 or bits[0] != "rotate" or bits[2] not in ("x", "y", "z"):
+            raise InputError(source, place, f"pose {spec!r}: expected rotate:<joint>:<x|y|z>:<degrees>")
+        try:
+            ni = asset.node_index(bits[1])
+        except KeyError:
+            raise InputError(source, place, f"pose {spec!r}: no joint named {bits[1]!r}") from None
+        try:
+            deg = float(bits[3])
+        except ValueError:
+            raise InputError(source, place, f"pose {spec!r}: {bits[3]!r} is not a number of degrees") from None
+        r = np.eye(4)
+        r[:3, :3] = Rotation.from_euler(bits[2], deg, degrees=True).as_matrix()
+        local[ni] = local.get(ni, asset.nodes[ni].local_matrix()) @ r
+    return asset.world_matrices(local)
+
+
 def resolve_pose_spec(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses", strict: bool = True, bone_map: dict | None = None):
     """``(world matrices or None, morph weights or None)`` for a pose spec.
 
@@ -136,6 +164,8 @@ def resolve_pose_spec(asset: Asset, spec: str, *, source: str = "recipe", place:
     spec = spec.strip()
     if spec in ("", "rest", "bind"):
         return None, None
+    if spec.startswith("rotate:"):
+        return rotation_pose(asset, spec, source=source, place=place), None
     if "=" in spec:
         morphs: dict[str, float] = {}
         for part in spec.split(","):

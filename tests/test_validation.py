@@ -162,3 +162,19 @@ def test_bone_map_reaches_sign_poses(makehuman_path):
     opts = ValidationOptions(views=["face"], poses=["THINK@0.5"], bone_map={"leftHand": "L_wrist_custom", "rightHand": "R_wrist_custom"})
     world, _ = resolve_pose_spec(a, "THINK@0.5", bone_map=opts.bone_map)
     assert world is not None and world.shape == (len(a.nodes), 4, 4)
+
+
+def test_rotation_pose_spec_opens_the_jaw(reference_path):
+    from pipeline import gltf_io
+    from pipeline.errors import InputError
+    from pipeline.validation import resolve_pose_spec
+
+    a = gltf_io.load(reference_path)
+    world, morphs = resolve_pose_spec(a, "rotate:jaw:x:20")
+    rest = a.world_matrices()
+    jaw = a.node_index("jaw")
+    assert morphs is None
+    assert not np.allclose(world[jaw], rest[jaw]) and np.allclose(world[a.node_index("head")], rest[a.node_index("head")])
+    for bad in ("rotate:nojaw:x:20", "rotate:jaw:q:20", "rotate:jaw:x:wide"):
+        with pytest.raises(InputError, match="pose"):
+            resolve_pose_spec(a, bad)

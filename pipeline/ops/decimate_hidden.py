@@ -30,6 +30,7 @@ import numpy as np
 from pydantic import Field
 
 from pipeline.asset import Asset, SubMesh
+from pipeline.errors import InputError
 from pipeline.ops.base import OpContext, OpError, StepOptions
 
 NAME = "decimate_hidden"
@@ -65,42 +66,15 @@ def _grow(tris_w: np.ndarray, mark: np.ndarray, rings: int) -> np.ndarray:
     return mark
 
 
-def _rotation_pose(asset: Asset, spec: str):
-    """World matrices for ``rotate:<joint>:<x|y|z>:<degrees>[;...]`` (local-axis rotations).
-
-    The jaw opening and the head turning are what uncover hidden surfaces most (the
-    inside of the mouth, the neck under a collar), and sign poses need not contain them.
-    """
-    from scipy.spatial.transform import Rotation
-
-    local = {}
-    for part in spec.split(";"):
-        bits = part.strip().split(":")
-        if len(bits) != 4 or bits[0] != "rotate" or bits[2] not in ("x", "y", "z"):
-            raise OpError(f"decimate_hidden: pose {spec!r}: expected rotate:<joint>:<x|y|z>:<degrees>")
-        try:
-            ni = asset.node_index(bits[1])
-            deg = float(bits[3])
-        except KeyError:
-            raise OpError(f"decimate_hidden: pose {spec!r}: no joint named {bits[1]!r}") from None
-        except ValueError:
-            raise OpError(f"decimate_hidden: pose {spec!r}: {bits[3]!r} is not a number of degrees") from None
-        m = local.get(ni, asset.nodes[ni].local_matrix()).copy()
-        r = np.eye(4)
-        r[:3, :3] = Rotation.from_euler(bits[2], deg, degrees=True).as_matrix()
-        local[ni] = m @ r
-    return asset.world_matrices(local)
-
-
 def _pose_worlds(asset: Asset, poses: list[str]) -> list:
     from pipeline.validation import resolve_pose_spec
 
     out = []
     for spec in poses:
-        if spec.startswith("rotate:"):
-            out.append(_rotation_pose(asset, spec))
-            continue
-        world, _ = resolve_pose_spec(asset, spec, place="decimate_hidden.poses")
+        try:
+            world, _ = resolve_pose_spec(asset, spec, source="decimate_hidden", place="poses")
+        except InputError as e:
+            raise OpError(f"decimate_hidden: {e.message}") from None
         out.append(world)
     return out or [None]
 
