@@ -47,9 +47,23 @@ running u 0.96 -> 0) get their seam corners moved one tile over, duplicating tho
 vertices, so the seam triangles sample the short way (:func:`unwrap_seams`).
 
 Atlas size: the smallest power-of-two size up to ``max_size`` at which every chart
-keeps ``min_density`` of its source texel density; if none does, the largest size
-with the best uniform scale.  The report gives each source's texel density ratio
-(atlas texels per source texel, linear) so a technical artist sees what each lost.
+keeps ``min_density`` of its source texel density; if none does, the largest size.
+Density is given by priority (``repeat_priority``): charts that fit in one tile
+(face, eyes, hands) keep scale 1 and unwrapped repeating charts (a knit baked out
+over hundreds of tiles) take the space left; only if that cannot fit does one
+uniform scale apply.  Unwrapped charts are prefiltered for the density they really
+get, so a baked pattern does not alias.  The report gives each source's texel
+density ratio (atlas texels per source texel, linear) so a technical artist sees
+what each lost.
+
+Matching the source's mips, not just its texels: a box at a whole mip level
+(density 1, 1/2, ...) is a texel copy whose source texel grid is aligned to
+``mip_align`` atlas texels, so GPU mips of the atlas average exactly the texels the
+source's mips average (a half-texel offset would blur the lips and the eyes); box
+gutters widen up to ``mip_padding`` where that costs no density; and boxed parts far
+denser on the surface than the head's skin (``overdense``: eyelashes, eyes) drop whole
+mip levels, since every view samples them at deep mips whose footprint would
+otherwise reach past the gutter into their neighbours.
 """
 
 from __future__ import annotations
@@ -77,6 +91,10 @@ class AtlasOptions:
     square: bool = False
     box_max_tiles: float = 4.0
     palette_block: int = 16
+    repeat_priority: bool = True
+    mip_padding: int = 64
+    mip_align: int = 64
+    overdense: float = 2.0
 
 
 @dataclass
@@ -121,6 +139,7 @@ class Atlas:
     scale: float
     report: list[dict]
     sizes: dict[str, tuple[int, int]] = field(default_factory=dict)  # slot -> (w, h); constant maps are smaller
+    repeat_scale: float | None = None  # density scale of unwrapped repeating charts (``scale`` for the rest)
 
 
 # ------------------------------------------------------------------ colour helpers
@@ -340,6 +359,78 @@ class _Chart:
     unwrap: dict | None = None
     constant: dict[str, np.ndarray] | None = None
     source_size: tuple[int, int] | None = None
+    tpu: tuple[float, float] | None = None  # box: source texels per layout-UV unit
+    align: int = 0  # box at full density: source texel grid aligned to this many atlas texels
+    cap: float = 1.0  # over-dense box: density scale limit relative to the atlas's (see _cap_overdense)
+    world_density: float = 0.0  # box: source texels per world unit (linear, area-weighted)
+    world_area: float = 0.0
+
+
+def _mip_align(ch: _Chart, s: float) -> int:
+    """Grid alignment of a box chart stored at a whole source mip level (s = 1, 1/2, 1/4 ...), else 0."""
+    if ch.kind != "box" or not ch.align or s <= 0 or s > 1 + 1e-9:
+        return 0
+    k = round(-math.log2(s))
+    if abs(s * 2**k - 1) > 1e-9 or min(ch.source_size or (1, 1)) * s < 1:
+        return 0
+    return max(1, min(ch.align, 1 << int(math.log2(max(1, min(ch.source_size) * s)))))
+
+
+def _world_density(part: AtlasPart, luv: np.ndarray, tu: float, tv: float) -> tuple[float, float]:
+    """(source texels per world unit, world area) of a part: sqrt of texel area over world area."""
+    tris = np.asarray(part.triangles, np.int64).reshape(-1, 3)
+    p = np.asarray(part.positions, np.float64)[tris]
+    world = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1).sum()
+    q = luv[tris] * np.array([tu, tv])
+    e1, e2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    tex = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+    return (math.sqrt(tex / world) if world > 0 else 0.0), float(world)
+
+
+def _cap_overdense(charts: list[_Chart], opt: AtlasOptions, notes: list[list[str]]) -> None:
+    """Limit box charts far denser on the surface than the rest of the atlas.
+
+    Eyelash strands map a whole texture around a tube a millimetre wide: tens of
+    times the texels per metre of the face, so every view samples them at deep mips
+    (the source's coarsest levels, its mean colour).  In an atlas those deep mips
+    reach past any gutter into the neighbours (pale lashes, shiny from the eye's
+    roughness).  Stored at ``overdense`` times the reference
+    density they keep every texel a view can resolve where the face is sharp, and
+    their mips sit ``log2`` of the cut levels higher, inside their gutter.  The
+    reference is the densest chart covering at least a tenth of the boxes' surface
+    (the skin on a head), not the median (a coarse body would cap the face).
+    """
+    if opt.overdense <= 0:
+        return
+    boxes = [c for c in charts if c.kind == "box" and c.world_density > 0 and c.world_area > 0]
+    if len(boxes) < 2:
+        return
+    total = sum(c.world_area for c in boxes)
+    ref = max(c.world_density for c in boxes if c.world_area >= 0.1 * total)
+    for c in boxes:
+        lim = opt.overdense * ref / c.world_density
+        if lim < 1.0:
+            # whole mip levels: the chart then holds the source's mip k texel for texel
+            lim = 2.0 ** math.floor(math.log2(lim))
+            c.cap = lim
+            for pi in c.parts:
+                notes[pi].append(f"{c.world_density / ref:.1f}x the atlas's reference texels per metre: stored at {lim:.3f} of its density (seen only at deep mips)")
+
+
+def chart_padding(ch: _Chart, s: float, opt: AtlasOptions, mip_pad: int | None = None) -> int:
+    """Gutter of one chart: ``padding``, widened for small box charts up to ``mip_padding``.
+
+    A source texture's deep mips average only itself (its wrap mode continues it), an
+    atlas chart's average it with its neighbours once a mip texel is wider than the
+    gutter.  Small textures (an eye, teeth, lashes) are seen through deep mips from a
+    few metres, so their gutter grows to the chart's own size (the source continued by
+    its wrap mode): down to the mip where the chart is about one texel, a mip texel
+    holds only the chart's content, as in the source.  Unwrapped charts keep
+    ``padding`` (their gutters are dilated edges, not the pattern).
+    """
+    if ch.kind != "box":
+        return opt.padding
+    return int(max(opt.padding, opt.mip_padding if mip_pad is None else mip_pad))
 
 
 def _rect_size(ch: _Chart, s: float, pad: int, palette_block: int) -> tuple[int, int]:
@@ -348,23 +439,19 @@ def _rect_size(ch: _Chart, s: float, pad: int, palette_block: int) -> tuple[int,
         return b, b
     cw = max(1, math.ceil(ch.content[0] * s - 1e-6))
     chh = max(1, math.ceil(ch.content[1] * s - 1e-6))
+    m = _mip_align(ch, s)
+    if m:  # room to snap the content onto the source's texel grid, shifted onto its mip grid
+        cw, chh = cw + m + 1, chh + m + 1
     return -(-(cw + 2 * pad) // ALIGN), -(-(chh + 2 * pad) // ALIGN)
 
 
-def _best_scale(charts: list[_Chart], w: int, h: int, opt: AtlasOptions) -> tuple[float, list | None]:
-    """Largest uniform density scale (<= 1) at which the charts pack into w x h texels."""
-    wb, hb = w // ALIGN, h // ALIGN
+def _chart_scales(charts: list[_Chart], s: float, s_rep: float | None) -> list[float]:
+    """Per-chart density scale: unwrapped (repeating) charts take ``s_rep`` when given."""
+    return [s_rep if (s_rep is not None and c.kind == "unwrap") else s * c.cap for c in charts]
 
-    def fits(s):
-        return _shelf_pack([_rect_size(c, s, opt.padding, opt.palette_block) for c in charts], wb, hb)
 
-    p = fits(1.0)
-    if p is not None:
-        return 1.0, p
-    lo, hi = 0.0, 1.0
+def _search(fits, lo: float = 0.0, hi: float = 1.0) -> tuple[float, list | None]:
     best = None
-    if fits(1e-4) is None:
-        return 0.0, None
     for _ in range(24):
         mid = (lo + hi) / 2
         p = fits(mid)
@@ -372,13 +459,68 @@ def _best_scale(charts: list[_Chart], w: int, h: int, opt: AtlasOptions) -> tupl
             lo, best = mid, p
         else:
             hi = mid
-    if best is None:
-        best = fits(1e-4)
-        lo = 1e-4
     return lo, best
 
 
-def _choose_size(charts: list[_Chart], opt: AtlasOptions) -> tuple[int, int, float, list]:
+def _best_scale(charts: list[_Chart], w: int, h: int, opt: AtlasOptions, mip_pad: int) -> tuple[float, float, list | None]:
+    """Density scales (<= 1) at which the charts pack into w x h texels: (fixed, repeating, positions).
+
+    With ``repeat_priority``, charts that fit in one tile keep the largest scale (1.0
+    when the repeating charts can shrink enough) and unwrapped repeating charts (a
+    knit baked out over hundreds of tiles) take the space left: their texels repeat
+    a small pattern, so losing density there costs far less than on a face or an eye.
+    Without it (or when no repeating scale fits), one uniform scale for all.
+    """
+    wb, hb = w // ALIGN, h // ALIGN
+
+    def fits2(s, s_rep=None):
+        sc = _chart_scales(charts, s, s_rep)
+        return _shelf_pack([_rect_size(c, x, chart_padding(c, x, opt, mip_pad), opt.palette_block) for c, x in zip(charts, sc)], wb, hb)
+
+    def fits(s):
+        return fits2(s)
+
+    p = fits(1.0)
+    if p is not None:
+        return 1.0, 1.0, p
+    if opt.repeat_priority and any(c.kind == "unwrap" for c in charts) and any(c.kind != "unwrap" and c.scalable for c in charts):
+        floor = 1.0 / 64  # below this the pattern is gone anyway: share the loss instead
+        if fits2(1.0, floor) is not None:
+            s_rep, p = _search(lambda x: fits2(1.0, x), floor, 1.0)
+            if p is None:
+                s_rep, p = floor, fits2(1.0, floor)
+            return 1.0, s_rep, p
+        # the fixed charts alone overflow at full density: shrink them, repeating ones at the floor
+        if fits2(1e-4, floor) is not None:
+            s_fixed, p = _search(lambda x: fits2(x, floor), 1e-4, 1.0)
+            if p is not None:
+                return s_fixed, floor, p
+    if fits(1e-4) is None:
+        return 0.0, 0.0, None
+    lo, best = _search(fits)
+    if best is None:
+        best = fits(1e-4)
+        lo = 1e-4
+    return lo, lo, best
+
+
+def _mip_pads(opt: AtlasOptions) -> list[int]:
+    """Box gutters to try, widest first: ``mip_padding`` halving down to ``padding``."""
+    out, p = [], int(opt.mip_padding)
+    while p > opt.padding:
+        out.append(p)
+        p //= 2
+    return out + [int(opt.padding)]
+
+
+def _choose_size(charts: list[_Chart], opt: AtlasOptions) -> tuple[int, int, float, float, int, list]:
+    """Smallest atlas keeping ``min_density``; box gutters widen only where that costs nothing.
+
+    For each candidate size the widest box gutter (``mip_padding``, halving down to
+    ``padding``) that still keeps ``min_density`` is taken, so wide gutters never
+    grow the atlas or cost density on fixed charts.  Past ``max_size`` the best
+    (fixed scale, gutter, repeating scale) wins.
+    """
     sizes = []
     p = 16
     while p <= opt.max_size:
@@ -397,16 +539,17 @@ def _choose_size(charts: list[_Chart], opt: AtlasOptions) -> tuple[int, int, flo
     cands.sort()
     tried = []
     for _, _, wv, hv in cands:
-        s, pos = _best_scale(charts, wv, hv, opt)
-        if pos is None:
-            continue
-        if s >= opt.min_density - 1e-9 or not any(c.scalable for c in charts):
-            return wv, hv, s, pos
-        tried.append((s, wv * hv, wv, hv, pos))
+        for mp in _mip_pads(opt):
+            s, s_rep, pos = _best_scale(charts, wv, hv, opt, mp)
+            if pos is None:
+                continue
+            if min(s, s_rep) >= opt.min_density - 1e-9 or not any(c.scalable for c in charts):
+                return wv, hv, s, s_rep, mp, pos
+            tried.append((s, mp, s_rep, wv * hv, wv, hv, pos))
     if not tried:
         raise ValueError(f"the palette and padding alone do not fit in a {opt.max_size}x{opt.max_size} atlas")
-    s, _, wv, hv, pos = max(tried, key=lambda t: (t[0], -t[1]))
-    return wv, hv, s, pos
+    s, mp, s_rep, _, wv, hv, pos = max(tried, key=lambda t: (t[0], t[1], t[2], -t[3]))
+    return wv, hv, s, s_rep, mp, pos
 
 
 # --------------------------------------------------------------------- rasterising
@@ -673,8 +816,12 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
         charts.append(
             _Chart("box", [pi], (max(span[0] * tu, 1.0), max(span[1] * tv, 1.0)), True, uv_box=(umin[0], umin[1], umax[0], umax[1]), source_size=src_size)
         )
+        charts[-1].tpu = (tu, tv)
+        charts[-1].world_density, charts[-1].world_area = _world_density(part, luv, tu, tv)
+        charts[-1].align = min(opt.mip_align, 1 << int(math.log2(max(1, min(src_size)))))
         chart_of[pi] = len(charts) - 1
 
+    _cap_overdense(charts, opt, notes)
     if len(charts) == 1 and charts[0].kind == "palette":
         # one factor-only look: the material's own factors say it exactly, no texture needed
         m = parts[0].material
@@ -688,15 +835,17 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
         report = [{"part": p.name, "method": "factors", "rect": None, "source_size": None, "texel_density_ratio": None, "notes": notes[i]} for i, p in enumerate(parts)]
         return Atlas(0, 0, {}, lays, factors, 1.0, report)
     try:
-        W, H, s, pos = _choose_size(charts, opt)
+        W, H, s_fixed, s_rep, mip_pad, pos = _choose_size(charts, opt)
     except ValueError as e:
         raise AtlasError(str(e)) from None
     images = {slot: np.zeros((H, W, 4), np.float32) for slot in baked}
     for img in images.values():
         img[..., 3] = 1.0
     layouts: list[PartLayout | None] = [None] * len(parts)
-    pad = opt.padding
+    scales = _chart_scales(charts, s_fixed, s_rep)
     for ci, ch in enumerate(charts):
+        s = scales[ci]
+        pad = chart_padding(ch, s, opt, mip_pad)
         bx, by = pos[ci]
         rw, rh = _rect_size(ch, s, pad, opt.palette_block)
         rx, ry, rw, rh = bx * ALIGN, by * ALIGN, rw * ALIGN, rh * ALIGN
@@ -716,6 +865,16 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
             su = (u1 - u0) / cw if u1 > u0 else 1.0 / max(ch.content[0], 1.0) / max(s, 1e-6)
             sv = (v1 - v0) / chh if v1 > v0 else 1.0 / max(ch.content[1], 1.0) / max(s, 1e-6)
             ox, oy = rx + pad, ry + pad  # atlas texel where u0, v0 lands
+            mal = _mip_align(ch, s)
+            if mal:
+                # a copy at full density: source texel k lands on atlas texel ox + k - t0 with
+                # ox - t0 a multiple of ``mip_align``, so texels are copied (not resampled
+                # half a texel off, which blurs) and the atlas's mips average the same
+                # source texels as the source's own mips, down to level log2(mip_align)
+                tu, tv = ch.tpu[0] * s, ch.tpu[1] * s
+                t0x, t0y = math.floor(u0 * tu + 1e-6), math.floor(v0 * tv + 1e-6)
+                ox, oy = ox + (t0x - ox) % mal, oy + (t0y - oy) % mal
+                u0, v0, su, sv = t0x / tu, t0y / tv, 1.0 / tu, 1.0 / tv
             xs = np.arange(rx, rx + rw) + 0.5
             ys = np.arange(ry, ry + rh) + 0.5
             gx, gy = np.meshgrid(xs, ys)
@@ -745,7 +904,9 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
         if mask.any():
             ny, nx = _nearest_fill(mask)
             uvmap = uvmap[ny, nx]
-        _fill_rect(images, ch, parts, uvmap.reshape(-1, 2), rect, asset, cache, s)
+        # prefilter for the density the bake really has (the chart's scale times the
+        # unwrap's own reduction), or the pattern aliases into the atlas
+        _fill_rect(images, ch, parts, uvmap.reshape(-1, 2), rect, asset, cache, s * un["base_density"])
         new = np.stack([tex_xy[:, 0] / W, tex_xy[:, 1] / H], axis=1)
         vmap = seam[pi][un["vmap"]] if pi in seam else un["vmap"]
         layouts[pi] = PartLayout("unwrap", new.astype(np.float32), vmap, tris, rect, s * un["base_density"], ch.source_size, notes[pi])
@@ -753,7 +914,7 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
     used = np.zeros((H, W), bool)
     for ci, ch in enumerate(charts):
         bx, by = pos[ci]
-        rw, rh = _rect_size(ch, s, pad, opt.palette_block)
+        rw, rh = _rect_size(ch, scales[ci], chart_padding(ch, scales[ci], opt, mip_pad), opt.palette_block)
         used[by * ALIGN : (by + rh) * ALIGN, bx * ALIGN : (bx + rw) * ALIGN] = True
     if not used.all():
         # unused space takes the nearest chart's texels, so deep mips average a chart
@@ -762,7 +923,7 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
         for slot in images:
             images[slot] = images[slot][ny, nx]
     factors = dict(factors)
-    sizes = shrink_constant_maps(images, parts, factors, pad)
+    sizes = shrink_constant_maps(images, parts, factors, opt.padding)
     report = []
     for pi, lay in enumerate(layouts):
         report.append(
@@ -775,7 +936,7 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
                 "notes": lay.notes,
             }
         )
-    return Atlas(W, H, images, layouts, factors, s, report, sizes)
+    return Atlas(W, H, images, layouts, factors, s_fixed, report, sizes, repeat_scale=s_rep)
 
 
 def constant_map_factor(padding: int) -> int:

@@ -274,3 +274,65 @@ def test_per_part_constant_maps_are_small_and_constant_maps_dropped():
         m.roughness_factor = 0.5
     at2 = atl.build_atlas(a, parts)
     assert set(at2.images) == {"baseColorTexture"} and at2.factors["roughness_factor"] == 0.5
+
+
+def test_repeating_charts_give_way_to_fixed_ones():
+    """Density priority: a face-like part keeps full density, the baked-out knit takes what is left."""
+    a = Asset()
+    face = _quantised(_pattern(256, 256, 7))
+    knit = _quantised(_pattern(32, 32, 8))
+    a.materials = [Material("face", base_color_texture=TextureRef(_add_texture(a, face))), Material("knit", base_color_texture=TextureRef(_add_texture(a, knit)))]
+    parts = [_part("face", a.materials[0], 0), _part("knit", a.materials[1], 1, uv_scale=(20.0, 20.0), n=(8, 8))]
+    opt = atl.AtlasOptions(max_size=512)
+    at = atl.build_atlas(a, parts, opt)
+    dens = {r["part"]: r["texel_density_ratio"] for r in at.report}
+    assert at.report[1]["method"] == "unwrap"
+    assert dens["face"] == 1.0 and 0 < dens["knit"] < 0.5
+    assert at.scale == 1.0 and at.repeat_scale < 1.0
+    flat = atl.build_atlas(a, parts, atl.AtlasOptions(max_size=512, repeat_priority=False))
+    fd = {r["part"]: r["texel_density_ratio"] for r in flat.report}
+    assert fd["face"] < 1.0  # one uniform scale: the face pays for the knit
+
+
+def test_full_density_box_copies_texels_on_the_source_mip_grid():
+    """A box at density 1 starting mid-texel is a texel copy, aligned so 2x2 and 4x4 mips match the source's."""
+    a = Asset()
+    tex = _quantised(np.random.default_rng(3).random((64, 64, 4)).astype(np.float32))
+    tex[..., 3] = 1.0
+    a.materials = [Material("skin", base_color_texture=TextureRef(_add_texture(a, tex))), Material("flat", base_color_factor=(0.2, 0.3, 0.4, 1.0))]
+    parts = [_part("skin", a.materials[0], 0, uv_scale=0.7, uv_offset=-0.163), _part("flat", a.materials[1], 1)]
+    at = atl.build_atlas(a, parts)
+    lay = at.layouts[0]
+    assert lay.density == 1.0
+    img = at.images["baseColorTexture"]
+    # where the part's first vertex lands, in atlas texels, and the source texel it reads
+    uv0 = parts[0].uvs[0][lay.vmap[0]]
+    ax, ay = lay.uv[0, 0] * at.width, lay.uv[0, 1] * at.height
+    sx, sy = uv0[0] * 64, uv0[1] * 64
+    dx, dy = ax - sx, ay - sy  # atlas texel = source texel + (dx, dy) everywhere in the chart
+    assert abs(dx - round(dx)) < 1e-3 and abs(dy - round(dy)) < 1e-3
+    dx, dy = int(round(dx)), int(round(dy))
+    assert dx % 4 == 0 and dy % 4 == 0  # mip grids line up (mip_align 64 >= 4)
+    rx, ry, rw, rh = lay.rect
+    ys, xs = np.mgrid[ry : ry + rh, rx : rx + rw]
+    src = tex[(ys - dy) % 64, (xs - dx) % 64]
+    assert np.abs(img[ry : ry + rh, rx : rx + rw, :3] - src[..., :3]).max() < 1e-5  # copied, and wrap-continued in the gutter
+
+
+def test_overdense_parts_are_stored_at_whole_mip_levels():
+    """An eyelash-like part (a texture on a tiny surface) is stored at a power-of-two fraction, with a note."""
+    a = Asset()
+    skin = _quantised(_pattern(256, 256, 9))
+    lash = _quantised(_pattern(64, 64, 10))
+    a.materials = [Material("skin", base_color_texture=TextureRef(_add_texture(a, skin))), Material("lash", base_color_texture=TextureRef(_add_texture(a, lash)))]
+    small = _part("lash", a.materials[1], 1)
+    small.positions = small.positions * 0.05  # 20x the texels per metre of the skin
+    parts = [_part("skin", a.materials[0], 0), small]
+    at = atl.build_atlas(a, parts)
+    d = {r["part"]: r for r in at.report}
+    assert d["skin"]["texel_density_ratio"] == 1.0
+    ratio = d["lash"]["texel_density_ratio"]
+    assert ratio < 1.0 and abs(np.log2(ratio) - round(np.log2(ratio))) < 1e-9
+    assert any("texels per metre" in n for n in d["lash"]["notes"])
+    off = atl.build_atlas(a, parts, atl.AtlasOptions(overdense=0))
+    assert {r["part"]: r["texel_density_ratio"] for r in off.report}["lash"] == 1.0

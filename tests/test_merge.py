@@ -340,13 +340,6 @@ def test_reference_avatar_merges_to_three_draw_calls(reference_merged, tmp_path)
     assert b.meshes[b.submeshes()[0].mesh].target_names == a.meshes[a.submeshes()[0].mesh].target_names
 
 
-@pytest.mark.xfail(
-    reason="under the strict regression defaults (fail 0.016, 1%) the merged reference avatar still differs: the "
-    "opaque atlas holds its parts at 0.745 texel density (the knit sweater's baked unwrap takes most of the 2048 "
-    "atlas), which softens the eyes and mouth (mean FLIP 0.016-0.030, 2.5-11% failed pixels), and the baked knit "
-    "aliases differently at upper_body (3.5%); the main recipe's optimization thresholds pass",
-    strict=False,
-)
 def test_reference_avatar_renders_match_unmerged(reference_merged, tmp_path):
     try:
         from pipeline.validation import ValidationOptions, run_validation

@@ -55,6 +55,33 @@ class Options(StepOptions):
     box_max_tiles: float = Field(
         4.0, gt=0, description="UV area in tiles above which a repeating (wrapping) source is unwrapped with xatlas and its pattern baked, instead of boxed. Default 4."
     )
+    repeat_priority: bool = Field(
+        True,
+        description="When the atlas is full, parts that fit in one texture tile (face, eyes, hands) keep their texel density and baked-out repeating "
+        "patterns (knit unwrapped over hundreds of tiles) take the space left, at a lower density (see the texel-density report). If false, one "
+        "uniform scale for all. Default true.",
+    )
+    mip_padding: int = Field(
+        64,
+        ge=0,
+        le=512,
+        description="Widest gutter (texels) tried for boxed charts, halving down to `padding`, taken where it costs no density: a small texture "
+        "seen at deep mips (eye, teeth) then averages only itself, as in the source. Default 64.",
+    )
+    mip_align: int = Field(
+        64,
+        ge=0,
+        le=1024,
+        description="Boxes stored at a whole mip level (density 1, 1/2, ...) are texel copies placed so the source's texel grid is aligned to "
+        "this many atlas texels: the atlas's mips then average the same texels as the source's. 0 disables. Default 64.",
+    )
+    overdense: float = Field(
+        2.0,
+        ge=0,
+        description="Boxed parts with more than this many times the texels per metre of the densest large part (the head's skin) are stored at "
+        "the power-of-two density that brings them under it (eyelashes, eyes: seen only at deep mips, which otherwise reach past their gutter). "
+        "0 disables. Default 2.",
+    )
     rigid_attach: bool = Field(True, description="Weight non-skinned parts under a joint (glasses, hats) rigidly to that joint and merge them with the skinned parts. Default true.")
     alpha_double_sided: bool = Field(
         True,
@@ -389,7 +416,17 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     # neighbours', and an opaque neighbour's alpha would make a blended cornea opaque
     atlases: dict[tuple, tuple[atl.Atlas, list[int], dict[str, int]]] = {}
     if options.atlas:
-        opt = atl.AtlasOptions(options.max_atlas_size, options.padding, options.min_density, options.square_atlas, options.box_max_tiles)
+        opt = atl.AtlasOptions(
+            options.max_atlas_size,
+            options.padding,
+            options.min_density,
+            options.square_atlas,
+            options.box_max_tiles,
+            repeat_priority=options.repeat_priority,
+            mip_padding=options.mip_padding,
+            mip_align=options.mip_align,
+            overdense=options.overdense,
+        )
         by_alpha: dict[tuple, list[int]] = {}
         for key, idxs in groups.items():
             by_alpha.setdefault(_atlas_key(key), []).extend(idxs)
@@ -525,7 +562,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     }
     if atlases:
         metrics["atlases"] = [
-            {"alpha_mode": k[0], "width": at.width, "height": at.height, "density_scale": round(float(at.scale), 4), "slots": sorted(at.images), "slot_sizes": {k2: list(v) for k2, v in sorted(at.sizes.items())}} for k, (at, _, _) in atlases.items()
+            {"alpha_mode": k[0], "width": at.width, "height": at.height, "density_scale": round(float(at.scale), 4), "repeat_density_scale": None if at.repeat_scale is None else round(float(at.repeat_scale), 4), "slots": sorted(at.images), "slot_sizes": {k2: list(v) for k2, v in sorted(at.sizes.items())}} for k, (at, _, _) in atlases.items()
         ]
         metrics["texel_density"] = [r for at, _, _ in atlases.values() for r in at.report]
     return metrics
