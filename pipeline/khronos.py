@@ -30,22 +30,32 @@ def _cache() -> Path:
     return Path(os.environ.get("AVATAR_PIPELINE_CACHE", Path.home() / ".cache" / "avatar-pipeline")) / "gltf-validator"
 
 
+_FAILED: list[str] = []
+
+
 def ensure_validator() -> Path:
-    """Install the validator package if needed; returns the folder holding the script."""
+    """Install the validator package if needed; returns the folder holding the script.
+
+    A failed install is remembered for the process, so a machine without the npm
+    registry pays for one short attempt, not one per call.
+    """
+    if _FAILED:
+        raise ValidatorUnavailable(_FAILED[0])
     node, npm = shutil.which("node"), shutil.which("npm")
     if not node or not npm:
         raise ValidatorUnavailable("Node.js and npm are not on PATH")
     folder = _cache()
     if not (folder / "node_modules" / "gltf-validator").is_dir():
         folder.mkdir(parents=True, exist_ok=True)
-        r = subprocess.run(
-            [npm, "install", "--silent", "--no-audit", "--no-fund", "--prefix", str(folder), f"gltf-validator@{VALIDATOR_VERSION}"],
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
+        cmd = [npm, "install", "--silent", "--no-audit", "--no-fund", "--fetch-retries=1", "--fetch-timeout=30000", "--prefix", str(folder), f"gltf-validator@{VALIDATOR_VERSION}"]
+        try:
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+        except subprocess.TimeoutExpired:
+            _FAILED.append("npm install gltf-validator timed out (no npm registry?)")
+            raise ValidatorUnavailable(_FAILED[0]) from None
         if r.returncode != 0:
-            raise ValidatorUnavailable(f"npm install gltf-validator failed: {r.stderr.strip()[-300:]}")
+            _FAILED.append(f"npm install gltf-validator failed: {r.stderr.strip()[-300:]}")
+            raise ValidatorUnavailable(_FAILED[0])
     (folder / "validate.js").write_text(_SCRIPT)
     return folder
 
