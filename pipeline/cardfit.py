@@ -54,6 +54,11 @@ class Card:
     rect : tuple of int or None
         ``(x0, y0, w, h)`` pixel rectangle of the card in the atlas, set by
         :func:`pack_atlas`.
+    crease : tuple of int or None
+        ``(row, neighbour)``: a row where the card bends sharply (a teeth card's
+        biting edge) takes its normal from the one-sided difference towards row
+        ``neighbour`` only, so the face it belongs to keeps its own lighting and bake
+        direction instead of an average tilted halfway round the bend.
     """
 
     label: str
@@ -63,6 +68,7 @@ class Card:
     u_breaks: np.ndarray = field(default_factory=lambda: np.zeros(0))
     v_breaks: np.ndarray = field(default_factory=lambda: np.zeros(0))
     rect: tuple[int, int, int, int] | None = None
+    crease: tuple[int, int] | None = None
 
     def __post_init__(self):
         self.grid = np.asarray(self.grid, dtype=np.float64)
@@ -91,7 +97,13 @@ class Card:
 
     def normals(self) -> np.ndarray:
         """Unit vertex normals ``cross(d/du, d/ds)``, matching the triangle winding."""
-        return grid_normals(self.grid)
+        n = grid_normals(self.grid)
+        if self.crease is not None:
+            k, j = self.crease
+            g = self.grid
+            ds = (g[k] - g[j]) * np.sign(k - j)
+            n[k] = _unit(np.cross(np.gradient(g[k], axis=0), ds))
+        return n
 
 
 @dataclass
@@ -606,6 +618,48 @@ def _envelope_grid(phi_n: np.ndarray, s: np.ndarray, rho: np.ndarray, cols: int,
     return ndimage.gaussian_filter1d(env, sigma=0.6, axis=1, mode="nearest")
 
 
+def _occlusal_rows(phi_n, s, rho, y, cols: int, n: int, r_edge: np.ndarray, y_edge: np.ndarray, sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """Radius and height of ``n`` rows running inwards over the crowns' biting side.
+
+    Per column the rows step from the edge row's radius ``r_edge`` to the inner
+    (lingual) radius of the crowns -- a low percentile of the radius of the points in
+    the edge half of the column -- and each sits on the occlusal envelope: the
+    highest point (``sign = +1``, lower arch) or lowest (``-1``, upper) within its
+    radial cell, never beyond the edge row's height, so the baker's rays, cast along
+    the now vertical card normal, land on the crown tops.  Returns two
+    ``(n, cols + 1)`` arrays.
+    """
+    from scipy import ndimage
+
+    ci = np.clip(np.rint(phi_n * cols).astype(int), 0, cols)
+    near = (s >= 0.5) if sign > 0 else (s <= 0.5)
+    r_in = np.full(cols + 1, np.nan)
+    for j in range(cols + 1):  # a loop over columns, not points
+        v = rho[near & (ci == j)]
+        if len(v) >= 3:
+            r_in[j] = np.percentile(v, 3.0)
+    r_in = _smooth1d(_fill_nan1d(r_in))
+    r_in = np.minimum(r_in, r_edge - 1e-5)
+    if not np.isfinite(r_in).all():
+        r_in = r_edge * 0.8
+    span = np.maximum(r_edge - r_in, 1e-6)
+    t = (r_edge[ci] - rho) / span[ci]  # 0 at the edge row's radius, 1 at the inner one
+    ti = np.clip(np.rint(t * n).astype(int), 0, n)
+    ok = near & (t >= -0.5 / n) & (t <= 1 + 0.5 / n)
+    top = np.full((n + 1, cols + 1), -np.inf)
+    np.maximum.at(top, (ti[ok], ci[ok]), sign * y[ok])
+    empty = ~np.isfinite(top)
+    if empty.all():
+        top = np.broadcast_to(sign * y_edge, top.shape).copy()
+    else:
+        idx = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
+        top = top[idx[0], idx[1]]
+    top = ndimage.gaussian_filter1d(top, sigma=0.6, axis=1, mode="nearest")
+    h = sign * np.minimum(top, sign * y_edge[None, :])[1:]
+    k = np.arange(1, n + 1)[:, None] / n
+    return r_edge[None, :] - k * span[None, :], h
+
+
 def arch_card(
     P: np.ndarray,
     tris: np.ndarray,
@@ -617,6 +671,8 @@ def arch_card(
     offset: float = 0.0,
     margin: float = 0.05,
     ray_distance: float | None = None,
+    wrap_rows: int = 0,
+    edge: str = "top",
 ) -> Card:
     """A curved surface wrapping the labial side of one dental arch, facing outwards.
 
@@ -625,6 +681,12 @@ def arch_card(
     line and the biting edge; each node sits on the outer envelope (maximum radius)
     of its cell plus ``offset`` metres, so rays cast inwards land on the visible
     faces of the teeth.
+
+    ``wrap_rows > 0`` bends the card over the biting edge (``edge`` = ``"top"`` for
+    a lower arch, ``"bottom"`` for an upper one) and runs it inwards over the crowns
+    to their lingual side, each node on the crowns' occlusal envelope (see
+    :func:`_occlusal_rows`): an opened jaw shows the tops of the lower crowns, which
+    an outward-facing card alone reduces to a thin band.
     """
     pts = _sample_points(P, tris, faces)
     c = pts.mean(axis=0)
@@ -645,18 +707,43 @@ def arch_card(
     # along the arch the margin follows the curve; across it stays small, because
     # extrapolating the gum rows outwards would push the edge through the lips
     g = extend(g, margin, min(margin, 0.02))
+    if wrap_rows > 0:
+        # the inner rows are added after the labial face is extended, so the resampling
+        # across rows never cuts the corner at the biting edge
+        sign = 1.0 if edge == "top" else -1.0
+        k_edge = rows if edge == "top" else 0
+        r_occ, y_occ = _occlusal_rows(phin, s, rho, q[:, 1], cols, wrap_rows, env[k_edge], y[k_edge], sign)
+        occ = c + (r_occ * np.sin(ph))[..., None] * frame.lateral + y_occ[..., None] * frame.up + (r_occ * np.cos(ph))[..., None] * frame.forward
+        occ = extend(occ, margin, 0.0) if len(occ) > 1 else _resample_axis(occ, 1, np.linspace(-margin, 1 + margin, cols + 1))
+        # rows run bottom to top: a lower arch's inner rows follow its edge row, an
+        # upper arch's come first (innermost at row 0)
+        g = np.concatenate([g, occ]) if edge == "top" else np.concatenate([occ[::-1], g])
+        crease = (rows, rows - 1) if edge == "top" else (wrap_rows, wrap_rows + 1)
+    else:
+        crease = None
     radial = g - c - ((g - c) @ frame.up)[..., None] * frame.up
     if float(np.sum(grid_normals(g) * _unit(radial))) < 0:
         g = g[:, ::-1]
     rd = ray_distance if ray_distance is not None else float(0.45 * np.median(rho))
-    return Card(label, g, faces, rd)
+    return Card(label, g, faces, rd, crease=crease)
 
 
-def teeth_cards(P, tris, frame: FaceFrame, lower_weight, cols: int, rows: int, offset=0.0, margin=0.05, ray_distance=None) -> list[Card]:
-    """Upper and lower arch cards (see :func:`arch_card`)."""
+def teeth_cards(
+    P, tris, frame: FaceFrame, lower_weight, cols: int, rows: int, offset=0.0, margin=0.05, ray_distance=None, wrap_rows: int = 0, wrap: str = "lower"
+) -> list[Card]:
+    """Upper and lower arch cards (see :func:`arch_card`).
+
+    ``wrap`` (``"lower"``, ``"both"`` or ``"none"``) names the arches whose card bends
+    over the biting edge with ``wrap_rows`` extra rows.
+    """
     fwd = arch_forward(P[np.unique(tris)], frame)
     frame = make_frame(frame.up, frame.lateral, fwd)
-    return [arch_card(P, tris, f, frame, lab, cols, rows, offset, margin, ray_distance) for lab, f in teeth_groups(P, tris, frame, lower_weight)]
+    out = []
+    for lab, f in teeth_groups(P, tris, frame, lower_weight):
+        lower = lab == "lower_arch"
+        w = wrap_rows if (wrap == "both" or (wrap == "lower" and lower)) else 0
+        out.append(arch_card(P, tris, f, frame, lab, cols, rows, offset, margin, ray_distance, w, "top" if lower else "bottom"))
+    return out
 
 
 # --------------------------------------------------------------------------- strips

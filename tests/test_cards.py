@@ -227,13 +227,16 @@ def test_teeth_become_two_outward_arches(carded_teeth):
     assert m["triangles_after"] <= 500 < m["triangles_before"]
     prim = _card_prim(a)
     P = posed_positions(a, a.submeshes()[0])
-    r, c = sm["grid"][0]
-    per = (r + 1) * (c + 1)
+    ends = np.cumsum([0] + [(r + 1) * (c + 1) for r, c in sm["grid"]])
+    wrap = cards.Options(op="cards", kind="teeth").wrap_rows
     for k in range(2):
-        pts = P[k * per : (k + 1) * per]
+        pts = P[ends[k] : ends[k + 1]]
         assert _planarity(pts) > 0.05
-        # normals face outwards: away from the arch's centre of curvature (behind)
-        n = prim.attributes["NORMAL"][k * per : (k + 1) * per]
+        # the labial rows' normals face outwards: away from the arch's centre of
+        # curvature (behind); the lower card's last rows wrap over the crowns
+        r, c = sm["grid"][k]
+        labial = (r + 1 - (wrap if k == 1 else 0)) * (c + 1)
+        n = prim.attributes["NORMAL"][ends[k] : ends[k] + labial]
         assert (n[:, 2].mean()) > 0.3
     assert a.materials[prim.material].alpha_mode == "MASK"
 
@@ -241,11 +244,36 @@ def test_teeth_become_two_outward_arches(carded_teeth):
 def test_lower_arch_follows_the_jaw(carded_teeth):
     _, a, m = carded_teeth
     prim = _card_prim(a)
-    r, c = m["submeshes"][0]["grid"][1]
-    per = (r + 1) * (c + 1)
+    r, c = m["submeshes"][0]["grid"][0]
+    per = (r + 1) * (c + 1)  # vertices of the upper card, which comes first
     J = prim.attributes["JOINTS_0"][:, 0]
     assert (J[:per] == 0).all()  # upper arch on head
     assert (J[per:] == 3).all()  # lower arch on jaw
+
+
+def test_lower_card_wraps_over_the_crowns(carded_teeth):
+    """The lower card bends over the biting edge: its last rows lie behind the labial
+    face, at the crowns' height, facing up (the side an opened jaw shows)."""
+    src, a, m = carded_teeth
+    sm = m["submeshes"][0]
+    wrap = cards.Options(op="cards", kind="teeth").wrap_rows
+    (r0, c0), (r1, c1) = sm["grid"]
+    start = (r0 + 1) * (c0 + 1)
+    g = posed_positions(a, a.submeshes()[0])[start:].reshape(r1 + 1, c1 + 1, 3)
+    n = _card_prim(a).attributes["NORMAL"][start:].reshape(r1 + 1, c1 + 1, 3)
+    edge, inner = g[r1 - wrap], g[-1]
+    mid = c1 // 2  # the incisors' column: forward is +z
+    assert inner[mid, 2] < edge[mid, 2] - 1e-3  # behind the outer face
+    P = posed_positions(src, src.submeshes()[0])
+    lower = src.primitive(src.submeshes()[0]).attributes["JOINTS_0"][:, 0] == 3
+    top = P[lower, 1].max()
+    assert np.all(np.abs(inner[:, 1] - top) < 0.25 * np.ptp(P[lower, 1]))  # over the crowns
+    assert (n[-wrap:, :, 1].mean()) > 0.5  # facing up
+    assert (n[r1 - wrap, :, 2].mean()) > 0.3  # the crease row keeps the labial normal
+    # no wrap: the old outward-only card, the same number of rows for both arches
+    b = copy.deepcopy(src)
+    m0 = _run(b, "teeth", wrap_rows=0)
+    assert m0["submeshes"][0]["grid"][1][0] == r1 - wrap
 
 
 def test_teeth_coverage_matches_source(carded_teeth):
@@ -334,3 +362,22 @@ def test_reference_lashes_and_teeth(reference):
     assert abs(moved["right_upper"]) < 0.1 * abs(moved["left_upper"])
     m2 = _run(a, "teeth", names=["Teeth"])
     assert m2["triangles_after"] <= 500 and m2["submeshes"][0]["labels"] == ["upper_arch", "lower_arch"]
+
+
+def test_reference_teeth_match_with_the_jaw_open(reference, tmp_path):
+    """Face-view mouth FLIP with the jaw opened: the wrapped lower card shows the crown
+    tops the opened jaw reveals (measured 0.022 at 15 deg, 0.030 at 20 deg; the
+    outward-only card scored 0.029 / 0.037), and the closed mouth stays as close."""
+    from pipeline.validation import ValidationOptions, run_validation
+
+    opts = ValidationOptions(views=["face"], poses=["rest", "rotate:jaw:x:20"], regions=["mouth"], time_rigs=False)
+    scores = {}
+    for wrap in (2, 0):
+        a = copy.deepcopy(reference)
+        m = _run(a, "teeth", names=["Teeth"], wrap_rows=wrap, texture_size=512, supersample=3)
+        assert m["triangles_after"] <= 500
+        rows = run_validation(reference, a, opts, tmp_path / f"w{wrap}")
+        scores[wrap] = {r["pose"]: r["flip_mean"] for r in rows}
+    assert scores[2]["rotate:jaw:x:20"] < 0.034, scores
+    assert scores[2]["rotate:jaw:x:20"] < scores[0]["rotate:jaw:x:20"] - 0.003, scores
+    assert scores[2]["rest"] < 0.0125, scores

@@ -36,7 +36,7 @@ NAME = "cards"
 
 _DEFAULTS = {  # kind -> (columns, rows, alpha mode, groups, baked shading)
     "eyelashes": (16, 5, "BLEND", "lids", 0.0),
-    "teeth": (22, 5, "MASK", "arches", 0.6),
+    "teeth": (22, 4, "MASK", "arches", 1.0),  # lower card: 4 labial + 2 wrap rows
     "strip": (16, 4, "MASK", "single", 0.0),
 }
 
@@ -49,7 +49,7 @@ class Options(StepOptions):
         description="What the selection is: `eyelashes` (cards per lid), `teeth` (an upper and a lower arch) or `strip` (general swept cards). Required."
     )
     columns: int | None = Field(None, ge=1, le=256, description="Grid columns per card (along the lid / arch / strip). Default: eyelashes 16, teeth 22, strip 16.")
-    rows: int | None = Field(None, ge=1, le=64, description="Grid rows per card (root to tip / gum to edge / across). Default: eyelashes 5, teeth 5, strip 4.")
+    rows: int | None = Field(None, ge=1, le=64, description="Grid rows per card (root to tip / gum to edge / across). Default: eyelashes 5, teeth 4 (the lower card adds `wrap_rows`), strip 4.")
     groups: Literal["auto", "lids", "eyes", "arches", "single", "components"] = Field(
         "auto",
         description="Grouping: `lids` (upper and lower of each eye, up to four cards), `eyes` (one per eye), `arches` (teeth: upper and lower), `single` (one card), `components` (one per connected piece). Default `auto` = lids / arches / single by kind.",
@@ -73,9 +73,16 @@ class Options(StepOptions):
     offset: float = Field(
         0.0, ge=0, description="Teeth: distance in metres the arch card sits in front of the teeth's outer envelope (more can poke through the lips). Default 0."
     )
+    wrap_rows: int = Field(
+        2,
+        ge=0,
+        le=16,
+        description="Teeth: extra rows that bend an arch card over the biting edge and inwards over the crowns, so an opened jaw shows baked crown tops. 0 = labial face only. Default 2.",
+    )
+    wrap: Literal["lower", "both", "none"] = Field("lower", description="Teeth: which arch cards get the `wrap_rows` (the lower crowns' tops face the camera when the jaw opens). Default lower.")
     never_increase: bool = Field(True, description="Use fewer columns (and rows) when the cards would have as many triangles as the source. Default true.")
     shading: float | None = Field(
-        None, ge=0, le=1, description="Baked relief shading in [0, 1]: colour x (1 - k + k |cos|) of ray and hit face, so gaps between teeth stay dark on a smooth card. Default: teeth 0.6, others 0."
+        None, ge=0, le=1, description="Baked relief shading in [0, 1]: colour x (1 - k + k |cos|) of ray and hit face, so gaps between teeth stay dark on a smooth card. Default: teeth 1, others 0."
     )
     write_textures: bool = Field(True, description="Also write each baked atlas as PNG (OpenImageIO) into the run's output folder. Default true.")
 
@@ -187,7 +194,7 @@ def _fit(kind: str, P, tris, cols, rows, groups, options: Options, eyes, frame, 
         fr = cardfit.make_frame(options.up, eyes[0] - eyes[1], hint)
         return cardfit.eyelash_cards(P, tris, eyes, fr, cols, rows, groups, options.margin, options.ray_distance)
     if kind == "teeth" and groups == "arches":
-        return cardfit.teeth_cards(P, tris, frame, lower_w, cols, rows, options.offset, min(options.margin, 0.05), options.ray_distance)
+        return cardfit.teeth_cards(P, tris, frame, lower_w, cols, rows, options.offset, min(options.margin, 0.05), options.ray_distance, options.wrap_rows, options.wrap)
     mode = "components" if groups == "components" else "single"
     return cardfit.strip_cards(P, tris, cols, rows, mode, options.margin, options.ray_distance, facing=frame.forward)
 
