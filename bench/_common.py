@@ -110,46 +110,14 @@ def surface(asset: Asset) -> tuple[np.ndarray, np.ndarray]:
 
 
 def exact_distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, chunk: int = 8192) -> np.ndarray:
-    """Exact distance from each point ``q`` to the surface (no candidate heuristics).
+    """Exact distance from each point ``q`` to the surface, for every method alike.
 
-    Why not ``pipeline.geom_error.distance_to_surface``: it tries the ``k`` triangles
-    whose centroids are nearest, which misses the closest triangle when triangles are
-    long and thin (hair cards): on MakeHuman's hair it reports a max of 1.4% of the
-    diagonal between a mesh and itself.  Here the k-nearest result is only an upper
-    bound ``d``; triangles are grouped by their radius ``r`` (largest centroid-to-corner
-    distance, classes a factor 2 apart) and every triangle of a class whose centroid
-    lies within ``d + r_class`` is checked, which cannot miss the closest one.
+    ``pipeline.geom_error.distance_to_surface(exact=True)`` checks every triangle that
+    could be the closest (the k-nearest-centroid shortcut alone misses long, thin ones).
     """
-    from scipy.spatial import cKDTree
+    from pipeline.geom_error import distance_to_surface
 
-    from pipeline.geom_error import distance_to_surface, point_triangle_distance
-
-    p = np.asarray(points, dtype=np.float64)
-    t = np.asarray(tris, dtype=np.int64).reshape(-1, 3)
-    q = np.asarray(q, dtype=np.float64)
-    d = distance_to_surface(q, p, t, k=8)
-    cent = p[t].mean(axis=1)
-    rad = np.linalg.norm(p[t] - cent[:, None, :], axis=2).max(axis=1)
-    cls = np.floor(np.log2(np.maximum(rad, 1e-12) / max(rad.max(), 1e-12))).astype(np.int64)
-    cls = np.maximum(cls, -20)  # tiny triangles share the smallest class
-    for c in np.unique(cls):
-        members = np.where(cls == c)[0]
-        r_c = float(rad[members].max())
-        tree = cKDTree(cent[members])
-        for s in range(0, len(q), chunk):
-            qs = q[s : s + chunk]
-            hits = tree.query_ball_point(qs, d[s : s + chunk] + r_c, return_sorted=False)
-            lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
-            if lens.sum() == 0:
-                continue
-            qi = np.repeat(np.arange(len(qs)), lens)
-            ti = members[np.concatenate([np.asarray(h, dtype=np.int64) for h in hits if len(h)])]
-            tc = t[ti]
-            dist = point_triangle_distance(qs[qi], p[tc[:, 0]], p[tc[:, 1]], p[tc[:, 2]])
-            best = np.full(len(qs), np.inf)
-            np.minimum.at(best, qi, dist)
-            d[s : s + chunk] = np.minimum(d[s : s + chunk], best)
-    return d
+    return distance_to_surface(q, points, tris, exact=True, chunk=chunk)
 
 
 def surface_error(ref: tuple[np.ndarray, np.ndarray], out: tuple[np.ndarray, np.ndarray], samples: int = 20000) -> dict:

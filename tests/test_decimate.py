@@ -17,8 +17,8 @@ from pipeline.ops.base import OpContext
 
 
 # ------------------------------------------------------------------------ builders
-def tube_asset(around: int = 32, along: int = 48) -> Asset:
-    """A skinned tube (3-joint chain along +Y) with a UV seam and one morph ``blink_L``."""
+def tube_primitive(around: int = 32, along: int = 48) -> Primitive:
+    """Open tube along +Y with a UV seam (split column), a 3-joint skin blend and one morph bump."""
     th = np.linspace(0, 2 * np.pi, around + 1)  # last column duplicates the first: UV seam
     ys = np.linspace(0, 1.0, along + 1)
     T, Y = np.meshgrid(th, ys)
@@ -40,7 +40,7 @@ def tube_asset(around: int = 32, along: int = 48) -> Asset:
     delta = np.zeros_like(pos)
     delta[:, 0] = 0.04 * bump * np.cos(T.ravel())
     delta[:, 2] = 0.04 * bump * np.sin(T.ravel())
-    prim = Primitive(
+    return Primitive(
         attributes={
             "POSITION": pos.astype(np.float32),
             "NORMAL": nrm.astype(np.float32),
@@ -52,6 +52,11 @@ def tube_asset(around: int = 32, along: int = 48) -> Asset:
         material=0,
         targets=[{"POSITION": delta.astype(np.float32)}],
     )
+
+
+def tube_asset(around: int = 32, along: int = 48) -> Asset:
+    """A skinned tube (3-joint chain along +Y) with a UV seam and one morph ``blink_L``."""
+    prim = tube_primitive(around, along)
     ast = Asset()
     ast.materials = [Material(name="skin")]
     ast.meshes = [Mesh("Tube", [prim], weights=[0.0], target_names=["blink_L"])]
