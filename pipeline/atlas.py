@@ -74,6 +74,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.asset import Asset, Material, TextureRef
+from pipeline.images import linear_to_srgb, srgb_to_linear
 
 SLOTS = ("baseColorTexture", "metallicRoughnessTexture", "normalTexture", "occlusionTexture", "emissiveTexture")
 SRGB_SLOTS = {"baseColorTexture", "emissiveTexture"}
@@ -143,16 +144,6 @@ class Atlas:
 
 
 # ------------------------------------------------------------------ colour helpers
-def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    c = np.asarray(c, dtype=np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def linear_to_srgb(c: np.ndarray) -> np.ndarray:
-    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
-    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
-
-
 # --------------------------------------------------------------- texture transforms
 def texture_transform(ref: TextureRef | None) -> np.ndarray:
     """3x3 matrix of a reference's KHR_texture_transform (identity without one)."""

@@ -37,6 +37,17 @@ def image_size(data: bytes) -> tuple[int, int]:
         return im.size
 
 
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    """glTF colour textures are sRGB; factors and lighting maths are linear."""
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
 def decode_rgba(data: bytes) -> np.ndarray:
     """Decode PNG/JPEG bytes to an ``(h, w, 4)`` float32 array in [0, 1]."""
     from PIL import Image as _PIL

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.reference.face import MOUTH_Y
-from pipeline.reference.geometry import Part, superellipsoid, tubes
+from pipeline.reference.geometry import Part, merge, superellipsoid, tubes
 from pipeline.reference.skeleton import HEAD_ORIGIN
 
 # mesiodistal width, crown height, labiolingual depth, (e1, e2) per tooth from the midline
@@ -83,13 +83,8 @@ def build_teeth_and_tongue():
     gum_l = _gum(0.0222, 0.0370, 0.0862, y_lo - 0.0100, False)
     pieces = upper + [gum_u] + lower + [gum_l]
     jaw = np.concatenate([np.full(len(p[0]), k >= len(upper) + 1, dtype=bool) for k, p in enumerate(pieces)])
-    vs, fs, uvs, off = [], [], [], 0
-    for v, f, uv in pieces:
-        vs.append(v)
-        fs.append(f + off)
-        uvs.append(uv)
-        off += len(v)
-    teeth = Part("Teeth", "teeth", np.concatenate(vs) + HEAD_ORIGIN, np.concatenate(fs), np.concatenate(uvs))
+    tv, tf, tuv = merge(pieces)
+    teeth = Part("Teeth", "teeth", tv + HEAD_ORIGIN, tf, tuv)
     v, f, uv = superellipsoid(32, 32, (0.0205, 0.0065, 0.027), 0.7, 0.8)
     front = np.clip(v[:, 2] / 0.027, -1, 1)
     v[:, 0] *= 1.0 - 0.28 * np.clip(front, 0, 1) ** 2  # narrower towards the tip
