@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.asset import Asset
 from pipeline.errors import InputError
-from pipeline.select import select
+from pipeline.select import names_match, select
 from pipeline.stats import totals
 
 LIMIT_METRICS = (
@@ -155,16 +155,6 @@ def merged_part_triangles(asset: Asset, selectors: list[str], exclude: list[str]
     (``[{"name", "node_path", "first_triangle", "triangles"}]``), so part budgets
     such as the head region still measure after draw calls were merged.
     """
-    import re
-    from fnmatch import fnmatchcase
-
-    def hit(names: list[str], sel: str) -> bool:
-        if sel.startswith("re:"):
-            return any(re.search(sel[3:], n) for n in names)
-        if sel.startswith("material:"):
-            return False
-        return any(fnmatchcase(n, sel) for n in names)
-
     skip_keys = {sm.key for sm in skip}
     total = 0
     for sm in asset.submeshes():
@@ -172,7 +162,7 @@ def merged_part_triangles(asset: Asset, selectors: list[str], exclude: list[str]
             continue
         for src in asset.primitive(sm).extras.get("merged_from", []) or []:
             names = [str(src.get("name", "")), str(src.get("node_path", ""))]
-            if any(hit(names, s) for s in selectors) and not any(hit(names, s) for s in exclude):
+            if any(names_match(names, s) for s in selectors) and not any(names_match(names, s) for s in exclude):
                 total += int(src.get("triangles", 0))
     return total
 

@@ -8,6 +8,7 @@ writes the outputs (so the report can be read) and exits 1.
 
 from __future__ import annotations
 
+import copy
 import json
 import sys
 import time
@@ -56,7 +57,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     if out_path == in_path:
         raise InputError(src, "output", "refusing to overwrite the input file")
     asset = gltf_io.load(in_path)
-    source_asset = gltf_io.load(in_path)
+    source_asset = copy.deepcopy(asset)  # the untouched input, for validation and ops comparing to it
     ops = load_ops()
     report: dict = {"recipe": src, "input_file": str(in_path), "output_file": str(out_path), "input": totals(asset)}
     steps = []

@@ -33,15 +33,22 @@ def _candidates(asset: Asset, sm: SubMesh) -> list[str]:
     return out
 
 
-def _matches(asset: Asset, sm: SubMesh, selector: str) -> bool:
+def names_match(names: list[str], selector: str) -> bool:
+    """Whether a glob or ``re:`` selector matches any of ``names`` (``material:`` never does)."""
     if selector.startswith("re:"):
         pat = re.compile(selector[3:])
-        return any(pat.search(c) for c in _candidates(asset, sm))
+        return any(pat.search(c) for c in names)
+    if selector.startswith("material:"):
+        return False
+    return any(fnmatchcase(c, selector) for c in names)
+
+
+def _matches(asset: Asset, sm: SubMesh, selector: str) -> bool:
     if selector.startswith("material:"):
         prim = asset.primitive(sm)
         mat = asset.material_of(prim)
         return mat is not None and mat.name is not None and fnmatchcase(mat.name, selector[len("material:") :])
-    return any(fnmatchcase(c, selector) for c in _candidates(asset, sm))
+    return names_match(_candidates(asset, sm), selector)
 
 
 def validate_selector(selector: str) -> str | None:

@@ -22,7 +22,6 @@ result per part.
 
 from __future__ import annotations
 
-from fnmatch import fnmatchcase
 from typing import Literal
 
 import numpy as np
@@ -30,6 +29,7 @@ from pydantic import Field, model_validator
 
 from pipeline.asset import Asset, SubMesh
 from pipeline.ops.base import OpContext, OpError, StepOptions
+from pipeline.select import names_match
 
 NAME = "fit_budget"
 
@@ -43,7 +43,7 @@ class Options(StepOptions):
     margin: float = Field(0.01, ge=0, lt=0.5, description="Aim this fraction under the budget, for simplifier overshoot. Default 0.01.")
     importance: dict[str, float] = Field(
         default_factory=dict,
-        description="Selector glob (mesh name or node path) -> importance weight; the first matching entry wins. Default 1 for unmatched parts.",
+        description="Selector (glob or `re:`, on mesh name or node path) -> importance weight; the first matching entry wins. Default 1 for unmatched parts.",
     )
     default_importance: float = Field(1.0, gt=0, description="Importance of parts no `importance` entry matches. Default 1.")
     views: list[str] = Field(default_factory=lambda: ["face", "upper_body", "full"], description="Views whose visible pixels weight the allocation.")
@@ -98,13 +98,13 @@ def allocate(n: np.ndarray, salience: np.ndarray, available: float, min_ratio: f
 
 def _importance(sm: SubMesh, options: Options) -> float:
     for pattern, w in options.importance.items():
-        if fnmatchcase(sm.name, pattern) or fnmatchcase(sm.node_path, pattern):
+        if names_match([sm.name, sm.node_path], pattern):
             return float(w)
     return options.default_importance
 
 
 def _is_guarded(sm: SubMesh, options: Options) -> bool:
-    return any(fnmatchcase(sm.name, p) or fnmatchcase(sm.node_path, p) for p in options.guarded)
+    return any(names_match([sm.name, sm.node_path], p) for p in options.guarded)
 
 
 def _reduce_guarded(asset: Asset, sm: SubMesh, target: int, options: Options, ctx: OpContext) -> tuple[int, dict]:
