@@ -73,12 +73,10 @@ def test_decimate_mode_keeps_visible_triangles_exactly():
     m = decimate_hidden.run(a, [sm], decimate_hidden.Options(op="decimate_hidden", hidden_ratio=0.2, max_margin_rings=2), OpContext())
     row = m["meshes"][0]
     new = a.primitive(sm)
-    if row["changed"]:
-        got = {tuple(sorted(map(tuple, new.positions[t].tolist()))) for t in new.triangles()}
-        assert vis_corners <= got, "every visible triangle survives unchanged"
-        assert new.triangle_count < prim.triangle_count
-    else:
-        assert "unchanged" in row["note"] and new.triangle_count == prim.triangle_count
+    assert row["changed"] and row["tries"][-1]["poke_through_triangles"] == 0
+    got = {tuple(sorted(map(tuple, new.positions[t].tolist()))) for t in new.triangles()}
+    assert vis_corners <= got, "every visible triangle survives unchanged"
+    assert new.triangle_count < prim.triangle_count
 
 
 def test_bad_rotation_pose_is_a_clear_error():
