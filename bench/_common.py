@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from pipeline.asset import Asset  # noqa: E402
+from pipeline.gltf.asset import Asset  # noqa: E402
 
 MAKEHUMAN = ROOT.parent / "shared" / "assets" / "makehuman_female" / "mh_female_ponytail.glb"
 REFERENCE = ROOT / "assets_src" / "reference_avatar.glb"
@@ -112,10 +112,10 @@ def surface(asset: Asset) -> tuple[np.ndarray, np.ndarray]:
 def exact_distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarray, chunk: int = 8192) -> np.ndarray:
     """Exact distance from each point ``q`` to the surface, for every method alike.
 
-    ``pipeline.geom_error.distance_to_surface(exact=True)`` checks every triangle that
+    ``pipeline.mesh.geom_error.distance_to_surface(exact=True)`` checks every triangle that
     could be the closest (the k-nearest-centroid shortcut alone misses long, thin ones).
     """
-    from pipeline.geom_error import distance_to_surface
+    from pipeline.mesh.geom_error import distance_to_surface
 
     return distance_to_surface(q, points, tris, exact=True, chunk=chunk)
 
@@ -123,10 +123,10 @@ def exact_distance_to_surface(q: np.ndarray, points: np.ndarray, tris: np.ndarra
 def surface_error(ref: tuple[np.ndarray, np.ndarray], out: tuple[np.ndarray, np.ndarray], samples: int = 20000) -> dict:
     """Symmetric sampled Hausdorff of ``out`` against ``ref``, relative to ref's bbox diagonal.
 
-    The same seeded samples (``pipeline.geom_error.sample_surface``: area-weighted
+    The same seeded samples (``pipeline.mesh.geom_error.sample_surface``: area-weighted
     points plus vertices) and the same exact distances for every method.
     """
-    from pipeline.geom_error import bbox_diagonal, sample_surface
+    from pipeline.mesh.geom_error import bbox_diagonal, sample_surface
 
     pa, ta = ref
     pb, tb = out

@@ -58,7 +58,7 @@ def main() -> int:
     ap.add_argument("--clip", default="POINT")
     args = ap.parse_args()
     if MAKEHUMAN.is_file():
-        from pipeline.gltf_io import load
+        from pipeline.gltf.io import load
 
         asset, label = load(MAKEHUMAN), "MakeHuman mh_female_ponytail.glb (163 joints)"
     else:

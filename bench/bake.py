@@ -27,7 +27,7 @@ sys.path.insert(0, str(ROOT))
 
 def main() -> int:
     warnings.filterwarnings("ignore")
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
     from pipeline.ops import cards
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -8,11 +8,11 @@ avatar and of the reference avatar (``assets_src/reference_avatar.glb``, when pr
 each written alone to a GLB with its POSITION, NORMAL and TEXCOORD_0 in mesh space
 (skin and morphs dropped, since the npm tools would need the whole skeleton; every
 method gets exactly this primitive).  Large meshes: MakeHuman's Body and the reference
-Hair 1:4-subdivided twice (``pipeline.subdivide``, 16x the triangles on the same
+Hair 1:4-subdivided twice (``pipeline.mesh.subdivide``, 16x the triangles on the same
 surface), where simplification rather than process start dominates the npm tools' time.
 
 Methods, at ratios 0.5 and 0.25
-  ours        ``pipeline.decimation.decimate_primitive(prim, ratio=R, error_samples=100)``
+  ours        ``pipeline.mesh.decimation.decimate_primitive(prim, ratio=R, error_samples=100)``
               in process (weld, simplify with collapse replay, attribute carry); its time
               includes the kernel's own error estimate (100 samples + up to 20k vertices)
   gltfpack    ``gltfpack -i in.glb -o out.glb -si R -noq -kn -km`` (meshoptimizer;
@@ -29,7 +29,7 @@ no simplification (``gltfpack`` without ``-si``; ``gltf-transform copy``).  Time
 the minimum of ``--repeats`` runs.
 
 Error: symmetric sampled Hausdorff between the source primitive and each output as
-loaded by ``pipeline.gltf_io`` (``pipeline.geom_error.sample_surface``: 20k seeded
+loaded by ``pipeline.gltf.io`` (``pipeline.mesh.geom_error.sample_surface``: 20k seeded
 samples plus the vertices per side; exact point-to-surface distances from
 ``bench/_common.exact_distance_to_surface``, since the k-nearest-centroid shortcut
 over-estimates on hair cards), relative to the source's bounding-box diagonal.
@@ -56,16 +56,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import MAKEHUMAN, REFERENCE, load_average, machine_lines, npm_bin, surface, surface_error, tool_version  # noqa: E402
 
 from pipeline import gltf_io  # noqa: E402
-from pipeline.asset import Asset, Material, Mesh, Node, Primitive  # noqa: E402
-from pipeline.decimation import decimate_primitive  # noqa: E402
-from pipeline.geom_error import hausdorff  # noqa: E402
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive  # noqa: E402
+from pipeline.mesh.decimation import decimate_primitive  # noqa: E402
+from pipeline.mesh.geom_error import hausdorff  # noqa: E402
 
 RATIOS = (0.5, 0.25)
 #: sub-meshes also benchmarked 2x 1:4-subdivided (16x the triangles, same surface), where
 #: simplification rather than process start dominates the npm tools' time.
 LARGE = {"MakeHuman": ("Body",), "reference": ("Hair",)}
 KEEP = ("POSITION", "NORMAL", "TEXCOORD_0")
-#: gltf-transform writes interleaved vertex buffers by default; pipeline.gltf_io (at the
+#: gltf-transform writes interleaved vertex buffers by default; pipeline.gltf.io (at the
 #: time of writing) fails on a strided accessor that ends at the end of its buffer, so
 #: ask for one buffer view per attribute (same data, no effect on the simplifier).
 GT_LAYOUT = ("--vertex-layout", "separate")
@@ -84,7 +84,7 @@ def standalone(prim: Primitive, name: str) -> Asset:
 
 def meshes(min_tris: int, only: str | None, large: bool) -> list[tuple[str, str, str, Primitive]]:
     """(group, avatar, name, primitive) for every benchmarked mesh."""
-    from pipeline.subdivide import subdivide_primitive
+    from pipeline.mesh.subdivide import subdivide_primitive
 
     out, big = [], []
     for label, path in (("MakeHuman", MAKEHUMAN), ("reference", REFERENCE)):
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
     gp, gt = npm_bin("gltfpack"), npm_bin("gltf-transform")
     print(f"tools: gltfpack {tool_version(gp, ['-h']).replace('gltfpack ', '') if gp else 'not available'}; "
           f"gltf-transform {tool_version(gt, ['--version']) if gt else 'not available'} (npm, cached in {gp.parents[2] if gp else '-'}); "
-          f"ours: pipeline.decimation (fast-simplification backend)")
+          f"ours: pipeline.mesh.decimation (fast-simplification backend)")
     print("gltf-transform simplify stops at its --error limit (default 0.0001 of the mesh radius), so it is run twice:")
     print("  'gt' with its default error, 'gt e=0.05' with a generous --error 0.05; 'kept' is the ratio each really reached.")
     print("gltfpack -si R stops at its default -se 0.01 error limit. Times: fastest of "

@@ -8,7 +8,7 @@ Inputs
      UVs and normals interpolated), ratio 0.1.
 
 Methods (same input, same ratio)
-  ours    pipeline.decimation.decimate_primitive (weld, simplify with collapses, replay,
+  ours    pipeline.mesh.decimation.decimate_primitive (weld, simplify with collapses, replay,
           carry UVs/normals/skin/morphs, re-sample moved vertices); its time includes the
           kernel's own Hausdorff estimate (error_samples=100 plus up to 20k vertices)
   raw     fast_simplification.simplify on each primitive's index buffer as stored
@@ -17,7 +17,7 @@ Methods (same input, same ratio)
           attribute-aware; it stops early at its default error limit ``-se 0.01``); its
           time includes process start and GLB I/O, so it is an upper bound
 
-Error: symmetric Hausdorff (sampled, ``pipeline.geom_error``) between the whole input and
+Error: symmetric Hausdorff (sampled, ``pipeline.mesh.geom_error``) between the whole input and
 output surfaces in world space at rest, relative to the input's bounding-box diagonal.
 
 Run:  python bench/decimate.py [path/to/mh_female_ponytail.glb]
@@ -39,9 +39,9 @@ sys.path.insert(0, str(ROOT))
 
 from pipeline import gltf_io  # noqa: E402
 from pipeline.anim.skinning import posed_positions  # noqa: E402
-from pipeline.asset import Asset, Material, Mesh, Node, Primitive  # noqa: E402
-from pipeline.decimation import decimate_primitive  # noqa: E402
-from pipeline.geom_error import hausdorff  # noqa: E402
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive  # noqa: E402
+from pipeline.mesh.decimation import decimate_primitive  # noqa: E402
+from pipeline.mesh.geom_error import hausdorff  # noqa: E402
 
 MAKEHUMAN = ROOT.parent / "shared" / "assets" / "makehuman_female" / "mh_female_ponytail.glb"
 

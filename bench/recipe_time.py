@@ -23,7 +23,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--recipe", default=str(Path(__file__).resolve().parents[1] / "recipes" / "realtime.toml"))
     args = ap.parse_args()
-    from pipeline.runner import run_recipe
+    from pipeline.recipe.runner import run_recipe
 
     cpu = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), platform.processor()) if os.path.exists("/proc/cpuinfo") else platform.processor()
     print(f"machine: {cpu}, {os.cpu_count()} cores; python {platform.python_version()}")

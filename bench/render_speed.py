@@ -27,10 +27,10 @@ def main() -> None:
     ap.add_argument("--views", default="upper_body,face")
     ap.add_argument("--rig", default="three_point_fill")
     args = ap.parse_args()
-    from pipeline import gltf_io
+    from pipeline.gltf import io as gltf_io
+    from pipeline.gltf.stats import totals
     from pipeline.render import time_rig
     from pipeline.render.cameras import avatar_frame
-    from pipeline.stats import totals
 
     a = gltf_io.load(args.original)
     b = gltf_io.load(args.optimized)

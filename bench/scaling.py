@@ -1,7 +1,7 @@
 """Benchmark: does the recipe's time grow no worse than linearly with the input size?
 
 Not a test: one run prints, for the avatar with its hair and lashes subdivided 0, 1 and
-2 times (1:4 midpoint subdivision, ``pipeline.subdivide``: 1x, 4x, 16x their
+2 times (1:4 midpoint subdivision, ``pipeline.mesh.subdivide``: 1x, 4x, 16x their
 triangles, surface, skin and morphs unchanged), the recipe's total time and each step's
 time, with the growth ratio time(k)/time(1x) beside the size ratio and the growth
 exponent log(time ratio) / log(size ratio) (1 = linear, < 1 = better than linear).
@@ -10,7 +10,7 @@ How: the recipe (default ``recipes/realtime.toml``) is copied to a temporary fol
 ``input`` pointing at the subdivided GLB, ``out_dir`` at a temporary folder and its
 ``[validation]`` section dropped (render validation costs the same at every size;
 ``--with-validation`` keeps it), then run (``--repeats`` times, fastest kept) with
-``pipeline.runner.run_recipe(recipe, out_dir, quiet=True, progress=False)``.  When the
+``pipeline.recipe.runner.run_recipe(recipe, out_dir, quiet=True, progress=False)``.  When the
 recipe file does not exist a built-in minimal recipe over the reference avatar (or the
 MakeHuman one) is used instead, and the output says so.
 
@@ -37,8 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import MAKEHUMAN, REFERENCE, ROOT, load_average, machine_lines  # noqa: E402
 
 from pipeline import gltf_io  # noqa: E402
-from pipeline.select import select  # noqa: E402
-from pipeline.subdivide import subdivide_primitive  # noqa: E402
+from pipeline.gltf.select import select  # noqa: E402
+from pipeline.mesh.subdivide import subdivide_primitive  # noqa: E402
 
 DEFAULT_RECIPE = ROOT / "recipes" / "realtime.toml"
 
@@ -181,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     selectors = [s.strip() for s in args.select.split(",") if s.strip()]
     levels = [int(x) for x in args.levels.split(",")]
-    from pipeline.runner import run_recipe
+    from pipeline.recipe.runner import run_recipe
 
     print("bench/scaling.py: recipe time against input size (hair and lashes subdivided)")
     print("\n".join(machine_lines()))

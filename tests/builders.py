@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.asset import Asset, Material, Mesh, Node, Primitive, Skin
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive, Skin
 
 
 def grid(nx: int = 4, ny: int = 8, size=(0.2, 1.0)):

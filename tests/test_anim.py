@@ -14,7 +14,7 @@ from pipeline.anim.noise import NoiseConfig, NoiseField
 from pipeline.anim.skeleton import Skeleton, resolve_bone_map
 from pipeline.anim.spine import SpineConfig, SpineSolver, euler_xyz_quat, smoothstep, spine_angles, spread_weights
 from pipeline.anim.timing import StaggerConfig, joint_offsets
-from pipeline.asset import Asset, Node, Skin
+from pipeline.gltf.asset import Asset, Node, Skin
 
 
 def humanoid(names: dict[str, str] | None = None, lower=0.26, hand=0.25, bent=0.0, root_rot=None) -> Asset:

@@ -19,7 +19,7 @@ from pipeline.anim.timing import StaggerConfig
 
 @pytest.fixture(scope="module")
 def mh(makehuman_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     a = load(makehuman_path)
     return a, Skeleton.from_asset(a)
@@ -172,7 +172,7 @@ def test_animate_cli_metrics_and_frames(makehuman_path, tmp_path, capsys):
 
 
 def test_reference_avatar_through_the_vrm_map(reference_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     sk = Skeleton.from_asset(load(reference_path))
     assert sk.map_name == "vrm" and all(r in sk.roles for r in ("upperChest", "leftThumbDistal", "rightLittleDistal"))

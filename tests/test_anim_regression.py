@@ -82,7 +82,7 @@ def synthetic():
 
 @pytest.fixture(scope="module")
 def makehuman(makehuman_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     return Skeleton.from_asset(load(makehuman_path)), np.load(DATA / "anim_reference_makehuman.npz")
 

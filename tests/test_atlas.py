@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline import atlas as atl
-from pipeline.asset import Asset, Image, Material, Sampler, Texture, TextureRef
-from pipeline.images import encode_png
+from pipeline.gltf.asset import Asset, Image, Material, Sampler, Texture, TextureRef
+from pipeline.texture import atlas as atl
+from pipeline.texture.images import encode_png
 from tests.builders import grid
 
 

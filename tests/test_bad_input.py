@@ -5,8 +5,8 @@ import struct
 
 import pytest
 
-from pipeline import gltf_io
 from pipeline.cli import main
+from pipeline.gltf import io as gltf_io
 from tests.builders import skinned_strip
 from tests.test_gltf_io import _glb, _glb_parts
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline import bake as bk
-from pipeline.cardfit import Card, card_mesh, pack_atlas
-from pipeline.images import encode_png
+from pipeline.mesh.cardfit import Card, card_mesh, pack_atlas
+from pipeline.texture import bake as bk
+from pipeline.texture.images import encode_png
 
 
 def _plane_grid(w=0.02, h=0.01, z=0.0, rows=2, cols=4, bow=0.0):
@@ -142,9 +142,9 @@ def test_blend_weights_top4_normalised_deterministic():
 
 
 def test_op_writes_png_with_openimageio(tmp_path):
-    from pipeline.images import read_rgba
     from pipeline.ops import cards
     from pipeline.ops.base import OpContext
+    from pipeline.texture.images import read_rgba
     from tests.test_cards_synth import lash_asset
 
     a = lash_asset(n_upper=10, n_lower=6)

@@ -9,10 +9,10 @@ import pytest
 from pydantic import ValidationError
 
 from pipeline.anim.skinning import posed_positions
-from pipeline.gltf_io import load, to_glb_bytes
-from pipeline.images import decode_rgba
+from pipeline.gltf.io import load, to_glb_bytes
 from pipeline.ops import cards, load_ops
 from pipeline.ops.base import OpContext, OpError
+from pipeline.texture.images import decode_rgba
 from tests.test_cards_synth import EYE_L, EYE_R, lash_asset, teeth_asset
 
 
@@ -169,7 +169,7 @@ def test_lash_weights_and_blink_morph(carded_lashes):
 def test_cards_follow_head_joint_in_pose(carded_lashes):
     """Rotating the head moves cards and source lashes alike (same skin, carried weights)."""
     src, a, _ = carded_lashes
-    from pipeline.asset import quat_to_matrix
+    from pipeline.gltf.asset import quat_to_matrix
 
     def posed(asset):
         local = asset.nodes[1].local_matrix().copy()
@@ -285,7 +285,7 @@ def test_teeth_coverage_matches_source(carded_teeth):
 
 # ----------------------------------------------------------------------------- strip
 def test_strip_card_on_a_curved_ribbon():
-    from pipeline.asset import Asset, Material, Mesh, Node, Primitive
+    from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive
     from tests.builders import grid
 
     pos, uv, tris = grid(nx=30, ny=6, size=(0.2, 0.05))
@@ -368,7 +368,7 @@ def test_reference_teeth_match_with_the_jaw_open(reference, tmp_path):
     """Face-view mouth FLIP with the jaw opened: the wrapped lower card shows the crown
     tops the opened jaw reveals (measured 0.022 at 15 deg, 0.030 at 20 deg; the
     outward-only card scored 0.029 / 0.037), and the closed mouth stays as close."""
-    from pipeline.validation import ValidationOptions, run_validation
+    from pipeline.recipe.validation import ValidationOptions, run_validation
 
     opts = ValidationOptions(views=["face"], poses=["rest", "rotate:jaw:x:20"], regions=["mouth"], time_rigs=False)
     scores = {}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.asset import Asset, Material, Mesh, Node, Primitive, Skin
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive, Skin
 
 EYE_L = np.array([0.031, 1.57, 0.12])
 EYE_R = np.array([-0.031, 1.57, 0.12])

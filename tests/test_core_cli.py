@@ -6,13 +6,13 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from pipeline import gltf_io
-from pipeline.asset import Asset
-from pipeline.budget import BudgetSpec, check
+from pipeline.budget.check import BudgetSpec, check
 from pipeline.cli import main
 from pipeline.errors import InputError
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.asset import Asset
+from pipeline.gltf.select import select
 from pipeline.ops import weld
-from pipeline.select import select
 from tests.builders import box_asset, skinned_strip
 
 
@@ -149,7 +149,7 @@ def test_schema_lists_ops(capsys):
 
 def test_remove_shared_mesh_instance_only():
     a = box_asset(n_boxes=1)
-    from pipeline.asset import Node
+    from pipeline.gltf.asset import Node
 
     a.nodes.append(Node(name="Copy", mesh=0, translation=(5, 0, 0)))
     a.scenes[0]["nodes"].append(1)

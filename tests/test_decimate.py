@@ -9,9 +9,9 @@ import pytest
 from pydantic import ValidationError
 
 from pipeline.anim.skinning import posed_positions
-from pipeline.asset import Asset, Material, Mesh, Node, Primitive, Skin, SubMesh
-from pipeline.decimation import border_vertices, decimate_primitive, deformation_guide, weld_by_position
-from pipeline.geom_error import hausdorff
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive, Skin, SubMesh
+from pipeline.mesh.decimation import border_vertices, decimate_primitive, deformation_guide, weld_by_position
+from pipeline.mesh.geom_error import hausdorff
 from pipeline.ops import decimate as op
 from pipeline.ops.base import OpContext
 
@@ -254,7 +254,7 @@ def test_lock_materials_keeps_shared_boundary():
 # ------------------------------------------------------------------------ MakeHuman
 @pytest.fixture(scope="module")
 def makehuman(makehuman_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     return load(makehuman_path)
 
@@ -302,7 +302,7 @@ def test_makehuman_body_half_keeps_uvs_weights_materials(makehuman):
     import tempfile
     from pathlib import Path
 
-    from pipeline.gltf_io import load, to_glb_bytes
+    from pipeline.gltf.io import load, to_glb_bytes
 
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "o.glb"
@@ -313,7 +313,7 @@ def test_makehuman_body_half_keeps_uvs_weights_materials(makehuman):
 
 
 def test_reference_head_blink_follows(reference_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     a = load(reference_path)
     heads = [s for s in a.submeshes() if s.name.split("#")[0].lower().startswith("head") and a.primitive(s).targets]

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.asset import Asset, Material, Mesh, Node, Primitive
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive
+from pipeline.gltf.select import select
+from pipeline.mesh.visibility import sphere_directions, visible_triangles
 from pipeline.ops import decimate_hidden
 from pipeline.ops.base import OpContext
-from pipeline.select import select
-from pipeline.visibility import sphere_directions, visible_triangles
 
 
 def _prim(m: trimesh.Trimesh, mat: int) -> Primitive:
@@ -86,7 +86,7 @@ def test_bad_rotation_pose_is_a_clear_error():
 
 
 def test_reference_head_keeps_face_pixels(reference_path):
-    from pipeline import gltf_io
+    from pipeline.gltf import io as gltf_io
     from pipeline.render import render_asset
     from pipeline.render.cameras import avatar_frame
     from pipeline.render.imgdiff import compare_images

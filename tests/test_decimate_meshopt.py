@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.asset import Asset, Material, Mesh, Node, Primitive
-from pipeline.decimation import border_vertices, decimate_primitive, weld_by_position
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive
+from pipeline.mesh.decimation import border_vertices, decimate_primitive, weld_by_position
 from pipeline.ops import decimate as op
 from pipeline.ops.base import OpContext
 from tests.test_decimate import tube_primitive
@@ -137,7 +137,7 @@ def test_error_bounded_on_smooth_sphere(ratio):
 
 def test_makehuman_body_lower_error_than_fast(makehuman_path):
     """MakeHuman's Body (seams, uneven density): meshopt measured 0.35x fast's mean error at 0.5."""
-    from pipeline import gltf_io
+    from pipeline.gltf import io as gltf_io
 
     asset = gltf_io.load(makehuman_path)
     sm = next(s for s in asset.submeshes() if s.name == "Body")

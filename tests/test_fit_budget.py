@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from pipeline import gltf_io
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.select import select
+from pipeline.gltf.stats import totals
 from pipeline.ops import fit_budget
 from pipeline.ops.base import OpContext, OpError
-from pipeline.select import select
-from pipeline.stats import totals
 
 
 def test_allocate_hits_available_and_respects_bounds():

@@ -7,8 +7,8 @@ import struct
 import numpy as np
 import pytest
 
-from pipeline import gltf_io
-from pipeline.stats import measure
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.stats import measure
 from tests.builders import skinned_strip
 
 
@@ -130,8 +130,8 @@ def test_makehuman_roundtrip(makehuman_path, tmp_path):
 
 
 def test_external_image_uri_loaded_and_embedded_on_save(tmp_path):
-    from pipeline.asset import Image, Texture, TextureRef
-    from pipeline.images import decode_rgba, encode_png
+    from pipeline.gltf.asset import Image, Texture, TextureRef
+    from pipeline.texture.images import decode_rgba, encode_png
 
     a = skinned_strip()
     png = encode_png(np.full((4, 8, 4), 0.5, np.float32))

@@ -68,7 +68,7 @@ def test_loose_guard_reduces(tmp_path):
 # ------------------------------------------------------------------------ MakeHuman
 @pytest.fixture(scope="module")
 def makehuman(makehuman_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     return load(makehuman_path)
 

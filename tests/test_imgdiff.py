@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from pipeline.cli import main
-from pipeline.images import write_rgba
 from pipeline.render.imgdiff import PSNR_CAP, compare_images, diff_image, ellipse_mask, flip_map, heatmap
+from pipeline.texture.images import write_rgba
 
 
 @pytest.fixture()

@@ -2,14 +2,14 @@
 
 import pytest
 
-from pipeline import gltf_io
-from pipeline.khronos import ValidatorUnavailable, validate
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.validator import ValidatorUnavailable, validate
 from tests.builders import skinned_strip
 
 
 @pytest.fixture(scope="module")
 def validator_ready():
-    from pipeline.khronos import ensure_validator
+    from pipeline.gltf.validator import ensure_validator
 
     try:
         ensure_validator()

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline import gltf_io
-from pipeline.runner import run_recipe
-from pipeline.stats import totals
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.stats import totals
+from pipeline.recipe.runner import run_recipe
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -49,7 +49,7 @@ def test_paper_numbers(main_job):
 
 
 def test_output_passes_khronos_validator(main_job):
-    from pipeline.khronos import ValidatorUnavailable, validate
+    from pipeline.gltf.validator import ValidatorUnavailable, validate
 
     _, _, out_dir = main_job
     try:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline import gltf_io
 from pipeline.anim.skinning import posed_positions
-from pipeline.asset import Animation, AnimationChannel, AnimationSampler, Material, Mesh, Node, Primitive, Skin, TextureRef, trs_matrix
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.asset import Animation, AnimationChannel, AnimationSampler, Material, Mesh, Node, Primitive, Skin, TextureRef, trs_matrix
 from pipeline.ops import load_ops, merge
 from pipeline.ops.base import OpContext
 from tests.builders import grid, skinned_strip
@@ -289,7 +289,7 @@ def test_makehuman_renders_match_unmerged(makehuman_path, tmp_path):
     """Face, upper body and full views (whole image, eyes, mouth) pass the default thresholds."""
     pytest.importorskip("pyrender")
     try:
-        from pipeline.validation import ValidationOptions, run_validation
+        from pipeline.recipe.validation import ValidationOptions, run_validation
     except ImportError as e:  # render validation is built alongside this op
         pytest.skip(f"render validation not available: {e}")
     src = gltf_io.load(makehuman_path)
@@ -342,7 +342,7 @@ def test_reference_avatar_merges_to_three_draw_calls(reference_merged, tmp_path)
 
 def test_reference_avatar_renders_match_unmerged(reference_merged, tmp_path):
     try:
-        from pipeline.validation import ValidationOptions, run_validation
+        from pipeline.recipe.validation import ValidationOptions, run_validation
     except ImportError as e:
         pytest.skip(f"render validation not available: {e}")
     src, a, _ = reference_merged
@@ -353,7 +353,7 @@ def test_reference_avatar_renders_match_unmerged(reference_merged, tmp_path):
 
 def test_alpha_parts_merge_as_double_sided_unless_disabled():
     """A single-sided MASK part joins the double-sided MASK group (one draw call fewer)."""
-    from pipeline.asset import Material
+    from pipeline.gltf.asset import Material
     from pipeline.ops import merge
     from pipeline.ops.base import OpContext
     from tests.builders import box_asset
@@ -374,7 +374,7 @@ def test_alpha_parts_merge_as_double_sided_unless_disabled():
 
 def test_factor_only_roughness_map_is_small_next_to_a_full_size_occlusion_map(tmp_path):
     """Per-part roughness constants go in a 1/8-size map; a textured occlusion map stays full size (no ORM packing)."""
-    from pipeline.images import image_size
+    from pipeline.texture.images import image_size
     from tests.test_atlas import _add_texture, _pattern, _quantised
 
     a = _rig()

@@ -9,7 +9,7 @@ pytest_plugins = ["pytester"]
 TEST_MODULE = '''
 import numpy as np
 import trimesh
-from pipeline.asset import Asset, Material, Mesh, Node, Primitive
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive
 
 
 def box():
@@ -48,7 +48,7 @@ def test_golden_lifecycle(pytester, skinned_asset):
     pytester.runpytest("-q", "-p", "no:cacheprovider").assert_outcomes(passed=1)
 
     # spoil the golden: the test fails and leaves obtained + diff beside it
-    from pipeline.images import read_rgba, write_rgba
+    from pipeline.texture.images import read_rgba, write_rgba
 
     good = read_rgba(golden)
     bad = good.copy()

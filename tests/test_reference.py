@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from pipeline.anim.skinning import posed_positions
-from pipeline.asset import SubMesh
+from pipeline.gltf.asset import SubMesh
 
 REPO = Path(__file__).resolve().parents[1]
 COMMITTED = REPO / "assets_src" / "reference_avatar.glb"
@@ -28,7 +28,7 @@ MORPHS = ["blink_L", "blink_R", "brow_raise", "brow_furrow", "squint"]
 
 @pytest.fixture(scope="module")
 def generated():
-    from pipeline.gltf_io import load, to_glb_bytes
+    from pipeline.gltf.io import load, to_glb_bytes
     from pipeline.reference import build_reference
 
     data = to_glb_bytes(build_reference())
@@ -244,7 +244,7 @@ def test_blink_closes_the_upper_lid_onto_the_lower(asset):
 
 
 def test_jaw_opens_mouth_and_carries_teeth_and_tongue(asset):
-    from pipeline.asset import trs_matrix
+    from pipeline.gltf.asset import trs_matrix
 
     ji = asset.node_index("jaw")
     ang = np.radians(18.0)
@@ -274,7 +274,7 @@ def test_jaw_opens_mouth_and_carries_teeth_and_tongue(asset):
 
 
 def test_materials_textures_and_uvs(asset):
-    from pipeline.images import decode_rgba
+    from pipeline.texture.images import decode_rgba
 
     assert len(asset.materials) >= 6
     for m in asset.materials:

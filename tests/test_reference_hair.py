@@ -19,7 +19,7 @@ COMMITTED = REPO / "assets_src" / "reference_avatar.glb"
 
 @pytest.fixture(scope="module")
 def avatar():
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     return load(COMMITTED)
 
@@ -92,7 +92,7 @@ def test_guarded_decimation_keeps_the_outline_at_under_42_percent(avatar, hair, 
 
 
 def test_careless_cut_spoils_the_profile(avatar, hair, coverage_silhouettes):
-    from pipeline.decimation import decimate_primitive
+    from pipeline.mesh.decimation import decimate_primitive
     from pipeline.ops.guarded_decimate import GuardOptions, _with_primitive, guard_check
 
     new, _ = decimate_primitive(avatar.primitive(hair), ratio=0.25, backend="fast", lock_borders=False)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.asset import Asset, Image, Material, Mesh, Node, Primitive, Texture
-from pipeline.images import encode_png
+from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Texture
 from pipeline.render import VIEWS, avatar_frame, render_asset, render_views, time_rig, view_camera
 from pipeline.render.rigs import RIGS, shadow_casters
+from pipeline.texture.images import encode_png
 
 
 def _quad(material: Material, *, colors=None, z=0.0, size=1.0, name="Quad", texture_rgba=None) -> Asset:
@@ -23,7 +23,7 @@ def _quad(material: Material, *, colors=None, z=0.0, size=1.0, name="Quad", text
     if texture_rgba is not None:
         a.images = [Image(encode_png(texture_rgba))]
         a.textures = [Texture(source=0)]
-        from pipeline.asset import TextureRef
+        from pipeline.gltf.asset import TextureRef
 
         material.base_color_texture = TextureRef(0)
     a.materials = [material]
@@ -160,7 +160,7 @@ def test_unknown_view_and_rig_are_refused(skinned_asset):
 
 
 def test_makehuman_every_view_headless(makehuman_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     a = load(makehuman_path)
     frame = avatar_frame(a)
@@ -178,7 +178,7 @@ def test_makehuman_every_view_headless(makehuman_path):
 
 
 def test_reference_avatar_every_view_headless(reference_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     a = load(reference_path)
     frame = avatar_frame(a)
@@ -193,9 +193,9 @@ def test_reference_avatar_every_view_headless(reference_path):
 def test_render_cli_writes_one_png_per_view(skinned_asset, tmp_path, capsys):
     import json
 
-    from pipeline import gltf_io
     from pipeline.cli import main
-    from pipeline.images import read_rgba
+    from pipeline.gltf import io as gltf_io
+    from pipeline.texture.images import read_rgba
 
     glb = tmp_path / "strip.glb"
     gltf_io.save(skinned_asset, glb)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.asset import Primitive
-from pipeline.subdivide import SubdivisionError, subdivide_primitive
+from pipeline.gltf.asset import Primitive
+from pipeline.mesh.subdivide import SubdivisionError, subdivide_primitive
 
 
 def _grid(n: int = 4, seam: bool = True) -> Primitive:
@@ -142,7 +142,7 @@ def test_non_indexed_and_errors():
 
 def test_makehuman_hair_children_lie_in_their_parent(makehuman_path):
     """Every level-2 child vertex is a convex combination of its parent triangle's corners."""
-    from pipeline import gltf_io
+    from pipeline.gltf import io as gltf_io
 
     asset = gltf_io.load(makehuman_path)
     sm = next(s for s in asset.submeshes() if s.name.startswith("Hair"))

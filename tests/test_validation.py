@@ -10,7 +10,7 @@ import pytest
 from pydantic import ValidationError
 
 from pipeline.errors import InputError
-from pipeline.validation import ValidationOptions, resolve_pose_spec, rig_timings, run_validation
+from pipeline.recipe.validation import ValidationOptions, resolve_pose_spec, rig_timings, run_validation
 
 
 def _without(asset, prefix: str):
@@ -90,7 +90,7 @@ def test_a_lost_morph_fails_only_where_it_shows(skinned_asset, tmp_path):
 
 
 def test_lashes_removed_fail_the_face_view_but_shoes_removed_pass(makehuman_path, tmp_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     src = load(makehuman_path)
     opts = ValidationOptions(views=["face"], size=128, supersample=1, time_rigs=False)
@@ -102,14 +102,14 @@ def test_lashes_removed_fail_the_face_view_but_shoes_removed_pass(makehuman_path
     assert by["mouth"]["passed"]
     assert all(r["passed"] for r in shoes) and all(r["flip_mean"] == 0 for r in shoes)
     diff = tmp_path / "lashes" / by["eyes"]["images"]["diff"]
-    from pipeline.images import read_rgba
+    from pipeline.texture.images import read_rgba
 
     heat = read_rgba(diff)
     assert heat.shape[:2] == (128, 128) and np.asarray(heat)[..., :3].max() > 0.5
 
 
 def test_report_html_puts_failures_first_and_embeds_images(skinned_asset, tmp_path):
-    from pipeline.report_html import write_html
+    from pipeline.recipe.report_html import write_html
 
     out = copy.deepcopy(skinned_asset)
     out.materials[0].base_color_factor = (0.1, 0.8, 0.1, 1.0)  # visibly different from every view
@@ -136,7 +136,7 @@ def test_report_html_puts_failures_first_and_embeds_images(skinned_asset, tmp_pa
 
 
 def test_reference_avatar_poses_and_lashes(reference_path, tmp_path):
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     src = load(reference_path)
     opts = ValidationOptions(views=["face"], size=96, supersample=1, poses=["rest", "blink_L=1,blink_R=1", "THINK"], time_rigs=False)
@@ -150,9 +150,9 @@ def test_reference_avatar_poses_and_lashes(reference_path, tmp_path):
 
 def test_bone_map_reaches_sign_poses(makehuman_path):
     """A renamed wrist breaks the built-in map; `bone_map` in [validation] repairs it."""
-    from pipeline import gltf_io
     from pipeline.errors import InputError
-    from pipeline.validation import ValidationOptions, resolve_pose_spec
+    from pipeline.gltf import io as gltf_io
+    from pipeline.recipe.validation import ValidationOptions, resolve_pose_spec
 
     a = gltf_io.load(makehuman_path)
     a.nodes[a.node_index("wrist.L")].name = "L_wrist_custom"
@@ -165,9 +165,9 @@ def test_bone_map_reaches_sign_poses(makehuman_path):
 
 
 def test_rotation_pose_spec_opens_the_jaw(reference_path):
-    from pipeline import gltf_io
     from pipeline.errors import InputError
-    from pipeline.validation import resolve_pose_spec
+    from pipeline.gltf import io as gltf_io
+    from pipeline.recipe.validation import resolve_pose_spec
 
     a = gltf_io.load(reference_path)
     world, morphs = resolve_pose_spec(a, "rotate:jaw:x:20")

@@ -21,8 +21,8 @@ from pipeline.anim.noise import NoiseConfig
 from pipeline.anim.runtime import Animator, AnimOptions
 from pipeline.anim.skeleton import BoneMapError, Skeleton
 from pipeline.anim.timing import StaggerConfig
-from pipeline.asset import Asset
 from pipeline.errors import InputError
+from pipeline.gltf.asset import Asset
 
 
 def parse_spec(spec: str) -> tuple[str, str | None, bool]:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.anim import quat as Q
-from pipeline.asset import Asset
+from pipeline.gltf.asset import Asset
 
 SIDES = ("left", "right")
 FINGERS = ("Thumb", "Index", "Middle", "Ring", "Little")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.asset import Asset, Primitive, SubMesh
+from pipeline.gltf.asset import Asset, Primitive, SubMesh
 
 
 def apply_morphs(prim: Primitive, weights, attr: str = "POSITION") -> np.ndarray:

@@ -3,8 +3,8 @@
 Section 4.1 of the paper: 17,356 polygons of lash tubes became four curved surfaces
 (660 polygons) with an opacity map, and 8,000+ polygons of teeth became one curved
 surface with colour and opacity maps made from renders of the original (440).  This
-op does that automatically: :mod:`pipeline.cardfit` finds the groups and fits one
-curved grid per group, :mod:`pipeline.bake` bakes colour and coverage from the
+op does that automatically: :mod:`pipeline.mesh.cardfit` finds the groups and fits one
+curved grid per group, :mod:`pipeline.texture.bake` bakes colour and coverage from the
 original geometry by ray casting and carries skin weights and morph deltas, so the
 cards stay on the same node and skin and follow the head, the jaw and the
 blink/brow morphs (the mesh's morph targets keep their names and order).
@@ -23,14 +23,14 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from pipeline import bake as bakemod
-from pipeline import cardfit
 from pipeline.anim.skinning import joint_matrices, posed_positions
-from pipeline.asset import Asset, Material, Primitive, Sampler, SubMesh, Texture, TextureRef
-from pipeline.asset import Image as AssetImage
-from pipeline.images import decode_rgba, encode_png, write_rgba
+from pipeline.gltf.asset import Asset, Material, Primitive, Sampler, SubMesh, Texture, TextureRef
+from pipeline.gltf.asset import Image as AssetImage
+from pipeline.mesh import cardfit
+from pipeline.mesh.prune import prune
 from pipeline.ops.base import OpContext, OpError, StepOptions
-from pipeline.prune import prune
+from pipeline.texture import bake as bakemod
+from pipeline.texture.images import decode_rgba, encode_png, write_rgba
 
 NAME = "cards"
 

@@ -1,6 +1,6 @@
 """``decimate``: reduce triangles while keeping UVs, normals, skin weights, morphs, materials.
 
-The kernel is :func:`pipeline.decimation.decimate_primitive` (fast-simplification with
+The kernel is :func:`pipeline.mesh.decimation.decimate_primitive` (fast-simplification with
 collapse replay by default, so every output vertex is an input vertex and carries its
 attributes and morph deltas; pymeshlab's texture-aware quadric collapse with
 ``backend = "meshlab"``).  A mesh instanced by several nodes is decimated once.  Each
@@ -15,8 +15,8 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from pipeline.asset import Asset, SubMesh
-from pipeline.decimation import DecimationError, decimate_primitive, deformation_guide
+from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.mesh.decimation import DecimationError, decimate_primitive, deformation_guide
 from pipeline.ops.base import OpContext, OpError, StepOptions
 
 NAME = "decimate"

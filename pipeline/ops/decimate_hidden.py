@@ -2,7 +2,7 @@
 
 The scalp under the hair, the neck under a collar and the inside of a mouth cost as
 much to draw as the face, yet never show.  This op finds the triangles of each
-selected sub-mesh that are hidden from every direction (:mod:`pipeline.visibility`,
+selected sub-mesh that are hidden from every direction (:mod:`pipeline.mesh.visibility`,
 ray-cast against the whole avatar at rest), locks every vertex of a visible triangle,
 and decimates the hidden region to ``hidden_ratio`` of its triangles.  The hidden
 surface is simplified, not deleted, so a pose that uncovers a little of it (a head
@@ -29,8 +29,8 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from pipeline.asset import Asset, SubMesh
 from pipeline.errors import InputError
+from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.ops.base import OpContext, OpError, StepOptions
 
 NAME = "decimate_hidden"
@@ -67,7 +67,7 @@ def _grow(tris_w: np.ndarray, mark: np.ndarray, rings: int) -> np.ndarray:
 
 
 def _pose_worlds(asset: Asset, poses: list[str]) -> list:
-    from pipeline.validation import resolve_pose_spec
+    from pipeline.recipe.validation import resolve_pose_spec
 
     out = []
     for spec in poses:
@@ -98,9 +98,9 @@ def _tri_keys(pos: np.ndarray, tris: np.ndarray) -> np.ndarray:
 
 
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    from pipeline.decimation import DecimationError, decimate_primitive
-    from pipeline.select import select
-    from pipeline.visibility import visible_triangles
+    from pipeline.gltf.select import select
+    from pipeline.mesh.decimation import DecimationError, decimate_primitive
+    from pipeline.mesh.visibility import visible_triangles
 
     occ = select(asset, options.occluders, allow_empty=True)
     worlds = _pose_worlds(asset, options.poses)

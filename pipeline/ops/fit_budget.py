@@ -11,7 +11,7 @@ use, and allocates the rest over the selected parts:
   pixel (lashes, teeth behind lips, a body under clothes) loses least by reduction;
 * the kept fraction of a part is ``clip(lambda * salience, min_ratio, 1)``, with
   ``lambda`` found by bisection so the kept triangles sum to the budget;
-* each part is then decimated to its target with :func:`pipeline.decimation.decimate_primitive`
+* each part is then decimated to its target with :func:`pipeline.mesh.decimation.decimate_primitive`
   (or, for parts listed in ``guarded``, under the silhouette guard of ``guarded_decimate``,
   which may keep more); what a guarded part keeps beyond its target is taken back from
   the others in a second round, and a final round corrects simplifier overshoot.
@@ -27,9 +27,9 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from pipeline.asset import Asset, SubMesh
+from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.gltf.select import names_match
 from pipeline.ops.base import OpContext, OpError, StepOptions
-from pipeline.select import names_match
 
 NAME = "fit_budget"
 
@@ -65,7 +65,7 @@ class Options(StepOptions):
 def budget_from(options: Options) -> int:
     if options.triangles is not None:
         return int(options.triangles)
-    from pipeline.budget import PRESETS
+    from pipeline.budget.check import PRESETS
 
     p = PRESETS.get(options.preset or "")
     if p is None or "triangles" not in p:
@@ -119,8 +119,8 @@ def _reduce_guarded(asset: Asset, sm: SubMesh, target: int, options: Options, ct
 
 
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    from pipeline.decimation import DecimationError, decimate_primitive
-    from pipeline.stats import totals
+    from pipeline.gltf.stats import totals
+    from pipeline.mesh.decimation import DecimationError, decimate_primitive
 
     budget = budget_from(options)
     goal = int(np.floor(budget * (1.0 - options.margin)))

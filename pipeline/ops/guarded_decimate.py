@@ -39,8 +39,8 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.asset import Asset, SubMesh
-from pipeline.decimation import DecimationError, decimate_primitive
+from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.mesh.decimation import DecimationError, decimate_primitive
 from pipeline.ops.base import OpContext, OpError, StepOptions
 
 NAME = "guarded_decimate"
@@ -106,7 +106,7 @@ def guard_check(asset_before: Asset, asset_after: Asset, targets: list[SubMesh],
     ``keep_masks`` also ``"worst_masks": (before, after)`` boolean arrays (not JSON).
     ``guard_options`` is a :class:`GuardOptions`, a model with the same fields, or a dict.
     """
-    from pipeline.geom_error import hausdorff
+    from pipeline.mesh.geom_error import hausdorff
     from pipeline.render.silhouette import compare_masks, render_silhouettes
 
     g = _guard_fields(guard_options)
@@ -235,13 +235,13 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         if len(inst) > 1:
             row["instances"] = [s.node_path for s in inst]
         if masks is not None and ctx.out_dir is not None:
-            from pipeline.images import encode_png
             from pipeline.render.silhouette import pair_image
+            from pipeline.texture.images import encode_png
 
             rel = f"{_slug(options.name or NAME)}_{_slug(sm.name)}_silhouette_{res['worst_view']}.png"
             path = ctx.out_dir / rel
             path.parent.mkdir(parents=True, exist_ok=True)
-            from pipeline.gltf_io import atomic_write
+            from pipeline.gltf.io import atomic_write
 
             atomic_write(path, encode_png(pair_image(*masks)))
             ctx.attachments.append(rel)

@@ -5,7 +5,7 @@ avatar has a draw call per sub-mesh (eyes, lashes, teeth, hair, clothes ...).  T
 merges the selected sub-meshes into one primitive per *render state*: alpha mode (and
 cutoff for MASK), double-sidedness, skinned or not (and the set of material extension
 names, since e.g. an unlit material cannot share a shader with a lit one).  Different
-materials are reconciled by a texture atlas (:mod:`pipeline.atlas`).
+materials are reconciled by a texture atlas (:mod:`pipeline.texture.atlas`).
 
 What has to stay right:
 
@@ -33,9 +33,9 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from pipeline import atlas as atl
-from pipeline.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, SubMesh, Texture, TextureRef
+from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, SubMesh, Texture, TextureRef
 from pipeline.ops.base import OpContext, OpError, StepOptions
+from pipeline.texture import atlas as atl
 
 NAME = "merge"
 TRANSFORM_PATHS = ("translation", "rotation", "scale", "matrix")
@@ -303,7 +303,7 @@ def _remap_weight_animations(asset: Asset, node_names: dict[int, list[str]], new
                 else:
                     out[:, col[nm]] = np.interp(times, t, vals[:, j])
             moved += 1
-        from pipeline.asset import AnimationChannel, AnimationSampler
+        from pipeline.gltf.asset import AnimationChannel, AnimationSampler
 
         a.channels = [c for c in a.channels if c not in chans]
         a.samplers.append(AnimationSampler(times.astype(np.float32), out.reshape(-1), interp))
@@ -312,7 +312,7 @@ def _remap_weight_animations(asset: Asset, node_names: dict[int, list[str]], new
 
 
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    from pipeline.stats import totals
+    from pipeline.gltf.stats import totals
 
     before = totals(asset)
     world = asset.world_matrices()
@@ -541,7 +541,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         node.mesh, node.skin, node.weights = None, None, None
         if not node.children and ni not in joint_skins and ni not in skeleton_nodes and node.camera is None and ni not in channel_nodes:
             remove.add(ni)
-    from pipeline.prune import prune
+    from pipeline.mesh.prune import prune
 
     _remove_nodes(asset, remove)
     _prune_skins(asset)
@@ -644,7 +644,7 @@ def _merge_targets(gparts: list[_Part], names: list[str]) -> list[dict[str, np.n
 
 def _add_atlas_textures(asset: Asset, atlas: atl.Atlas, opaque_only: bool, name: str) -> dict[str, int]:
     """Encode the atlas images once and return slot -> texture index (ORM shares one image)."""
-    from pipeline.images import encode_png
+    from pipeline.texture.images import encode_png
 
     images = dict(atlas.images)
     out: dict[str, int] = {}

@@ -12,9 +12,9 @@ from typing import Literal
 
 from pydantic import Field
 
-from pipeline.asset import Asset, SubMesh
+from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.mesh.prune import prune
 from pipeline.ops.base import OpContext, StepOptions
-from pipeline.prune import prune
 
 NAME = "remove"
 

@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from pipeline.asset import Asset, SubMesh
+from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.ops.base import OpContext, StepOptions
 
 NAME = "weld"

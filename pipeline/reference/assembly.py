@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, Texture, TextureRef
+from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, Texture, TextureRef
 from pipeline.reference import body, face, hair, hands, mouth, textures
 from pipeline.reference import weights as W
 from pipeline.reference.geometry import Part, vertex_normals

@@ -1,4 +1,4 @@
-"""Procedural textures (deterministic numpy -> PNG via :func:`pipeline.images.encode_png`).
+"""Procedural textures (deterministic numpy -> PNG via :func:`pipeline.texture.images.encode_png`).
 
 The textures are what later ops (atlas merge, card baking) must carry over: a skin
 atlas with the face painted in (lips, blush, brows shadow) and plain mottled skin
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.images import encode_png
+from pipeline.texture.images import encode_png
 
 SKIN = np.array([0.80, 0.60, 0.50])
 LIP = np.array([0.66, 0.33, 0.33])

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.asset import Asset
+from pipeline.gltf.asset import Asset
 
 VIEWS = ("face", "upper_body", "profile_left", "profile_right", "back", "three_quarter", "full")
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.asset import Asset, SubMesh
+from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.render.backend import offscreen, pyrender_module
 from pipeline.render.cameras import avatar_frame, view_camera
 from pipeline.render.scene import posed_vertices

@@ -31,7 +31,7 @@ DEFAULT_FAILPERCENT = 1.0
 def as_float_rgb(img) -> np.ndarray:
     """An image (array or file path) as ``(H, W, 3)`` float32 in [0, 1]."""
     if isinstance(img, (str, Path)):
-        from pipeline.images import read_rgba
+        from pipeline.texture.images import read_rgba
 
         img = read_rgba(img)
     a = np.asarray(img)

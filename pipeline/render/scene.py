@@ -25,9 +25,9 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.anim.skinning import apply_morphs, joint_matrices, morph_weights_by_name
-from pipeline.asset import Asset, Material, SubMesh
-from pipeline.images import decode_rgba
+from pipeline.gltf.asset import Asset, Material, SubMesh
 from pipeline.render.backend import pyrender_module
+from pipeline.texture.images import decode_rgba
 
 BACKGROUND = (0.32, 0.33, 0.35)
 """Linear-ish mid grey: dark hair and light skin both stand out against it."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.anim.skinning import posed_positions
-from pipeline.asset import Asset, SubMesh
+from pipeline.gltf.asset import Asset, SubMesh
 
 
 def sphere_directions(n: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""glTF 2.0 load/save into :class:`pipeline.asset.Asset`.
+"""glTF 2.0 load/save into :class:`pipeline.gltf.asset.Asset`.
 
 Why not trimesh: its loader drops skins and morph targets.  The GLB container and
 accessors are parsed here with explicit bounds checks, so that a truncated or hostile
@@ -27,7 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.asset import (
+from pipeline.errors import InputError
+from pipeline.gltf.asset import (
     Animation,
     AnimationChannel,
     AnimationSampler,
@@ -42,7 +43,6 @@ from pipeline.asset import (
     Texture,
     TextureRef,
 )
-from pipeline.errors import InputError
 
 COMPONENT_DTYPES = {
     5120: np.int8,

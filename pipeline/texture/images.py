@@ -1,6 +1,6 @@
 """Encoded image helpers: sizes from headers, decode/encode to float RGBA arrays.
 
-Textures stay encoded in the :class:`~pipeline.asset.Asset` so that saving is
+Textures stay encoded in the :class:`~pipeline.gltf.asset.Asset` so that saving is
 lossless; ops decode only what they touch.  Decoding from memory uses Pillow (a
 dependency of imageio) because OpenImageIO's Python binding reads files, not
 bytes; file output for baked maps uses OpenImageIO (:func:`write_rgba`).

@@ -31,8 +31,8 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from pipeline.asset import Asset
 from pipeline.errors import InputError
+from pipeline.gltf.asset import Asset
 from pipeline.render.cameras import VIEWS as _VIEWS
 
 REGIONS = ("image", "eyes", "mouth")
@@ -209,11 +209,11 @@ def run_validation(source: Asset, output: Asset, options: ValidationOptions, out
     ``threshold`` and ``images`` (``before``/``after``/``diff`` paths relative to
     ``out_dir``).  Rows are in pose, view, region order.
     """
-    from pipeline.images import write_rgba
     from pipeline.render import render_views, time_rig
     from pipeline.render.cameras import avatar_frame, view_camera
     from pipeline.render.imgdiff import compare_images, diff_image, flip_map, region_masks
     from pipeline.render.rigs import RIGS
+    from pipeline.texture.images import write_rgba
 
     out_dir = Path(out_dir)
     vdir = out_dir / "validation"

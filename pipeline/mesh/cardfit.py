@@ -4,7 +4,7 @@ Section 4.1 of the paper replaces thousands of lash tubes and tooth solids with 
 handful of *curved* surfaces that follow the original contour, so that the baked
 opacity reads like the original from every view and never vanishes edge-on the way
 a flat billboard does.  This module finds the groups (lids, arches, components) and
-fits one tensor-product grid per group; :mod:`pipeline.bake` then bakes colour and
+fits one tensor-product grid per group; :mod:`pipeline.texture.bake` then bakes colour and
 opacity onto the grids and carries skin weights and morphs.
 
 Every fit works in rest-pose world space (the space the source is seen in) and
@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.asset import Asset, SubMesh
+from pipeline.gltf.asset import Asset, SubMesh
 
 # ---------------------------------------------------------------------------- model
 
@@ -305,7 +305,7 @@ def card_mesh(cards: list[Card], size: int) -> dict[str, np.ndarray]:
     """Positions, normals, atlas UVs and triangles of all cards (world space).
 
     Quad ``(i, j)`` with corners ``a=(i,j) b=(i,j+1) c=(i+1,j+1) d=(i+1,j)`` is split
-    into ``(a, b, c)`` and ``(a, c, d)``; :mod:`pipeline.bake` relies on that split.
+    into ``(a, b, c)`` and ``(a, c, d)``; :mod:`pipeline.texture.bake` relies on that split.
     ``card`` gives each vertex's card index.
     """
     pos, nrm, uv, tris, owner = [], [], [], [], []

@@ -7,7 +7,7 @@ they appear.  Joints are never pruned (skins reference them).
 
 from __future__ import annotations
 
-from pipeline.asset import Asset
+from pipeline.gltf.asset import Asset
 
 
 def prune(asset: Asset) -> dict:

@@ -170,7 +170,7 @@ def run(args) -> int:
     from pipeline.anim.clip import load_clip
     from pipeline.anim.runtime import Animator, frame_times
     from pipeline.anim.skeleton import BoneMapError, Skeleton
-    from pipeline.gltf_io import load
+    from pipeline.gltf.io import load
 
     path = Path(args.file)
     if not path.is_file():

@@ -25,7 +25,7 @@ platforms' own counters):
 
 from __future__ import annotations
 
-from pipeline.asset import Asset, SubMesh
+from pipeline.gltf.asset import Asset, SubMesh
 
 
 def _prim_influences(prim) -> int:

@@ -73,8 +73,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.asset import Asset, Material, TextureRef
-from pipeline.images import linear_to_srgb, srgb_to_linear
+from pipeline.gltf.asset import Asset, Material, TextureRef
+from pipeline.texture.images import linear_to_srgb, srgb_to_linear
 
 SLOTS = ("baseColorTexture", "metallicRoughnessTexture", "normalTexture", "occlusionTexture", "emissiveTexture")
 SRGB_SLOTS = {"baseColorTexture", "emissiveTexture"}
@@ -210,7 +210,7 @@ class _ImageCache:
         if tex.source is None:
             return None
         if tex.source not in self._full:
-            from pipeline.images import decode_rgba
+            from pipeline.texture.images import decode_rgba
 
             self._full[tex.source] = decode_rgba(self.asset.images[tex.source].data).astype(np.float32)
         return self._full[tex.source]

@@ -39,12 +39,12 @@ def register(sub) -> None:
 
 
 def cmd_render(args) -> int:
-    from pipeline import gltf_io
-    from pipeline.images import write_rgba
+    from pipeline.gltf import io as gltf_io
+    from pipeline.recipe.validation import resolve_pose_spec
     from pipeline.render import render_views, time_rig
     from pipeline.render.cameras import VIEWS
     from pipeline.render.rigs import RIGS
-    from pipeline.validation import resolve_pose_spec
+    from pipeline.texture.images import write_rgba
 
     views = list(VIEWS) if args.view.strip() == "all" else [v.strip() for v in args.view.split(",") if v.strip()]
     for v in views:
@@ -91,8 +91,8 @@ def _read(path: str, what: str):
 
 
 def cmd_diff(args) -> int:
-    from pipeline.images import write_rgba
     from pipeline.render.imgdiff import compare_images, diff_image, flip_map
+    from pipeline.texture.images import write_rgba
 
     a, b = _read(args.a, "reference"), _read(args.b, "test")
     if a.shape != b.shape:

@@ -14,13 +14,13 @@ import sys
 import time
 from pathlib import Path
 
-from pipeline import gltf_io
 from pipeline.errors import InputError
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.select import select
+from pipeline.gltf.stats import measure, totals
 from pipeline.ops import load_ops
 from pipeline.ops.base import OpContext, OpError
-from pipeline.recipe import load_recipe, resolve_input, resolve_output
-from pipeline.select import select
-from pipeline.stats import measure, totals
+from pipeline.recipe.schema import load_recipe, resolve_input, resolve_output
 
 
 def _summary_line(label: str, t: dict) -> str:
@@ -97,17 +97,17 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     report["meshes"] = measure(asset)["meshes"]
     budget_rows = []
     if rec.budget is not None:
-        from pipeline.budget import check
+        from pipeline.budget.check import check
 
         budget_rows = check(asset, rec.budget, src)
     report["budget"] = budget_rows
     validation_rows: list = []
     if rec.validation is not None and not isinstance(rec.validation, dict):
-        from pipeline.validation import run_validation
+        from pipeline.recipe.validation import run_validation
 
         staging.mkdir(parents=True, exist_ok=True)
         validation_rows = run_validation(source_asset, asset, rec.validation, staging)
-        from pipeline.validation import rig_timings
+        from pipeline.recipe.validation import rig_timings
 
         timings = rig_timings(staging)
         if timings:
@@ -127,7 +127,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
                 f.unlink()
     gltf_io.atomic_write(out_dir / "report.json", (json.dumps(report, indent=2, default=_json_default) + "\n").encode())
     try:
-        from pipeline.report_html import write_html
+        from pipeline.recipe.report_html import write_html
     except ImportError:
         write_html = None
     if write_html is not None:

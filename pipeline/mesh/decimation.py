@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.asset import Primitive
+from pipeline.gltf.asset import Primitive
 
 SKIN_SETS = (("JOINTS_0", "WEIGHTS_0"), ("JOINTS_1", "WEIGHTS_1"))
 
@@ -533,7 +533,7 @@ def decimate_primitive(
         The new primitive and ``{"triangles_before", "triangles_after", "vertices_before",
         "vertices_after", "ratio", "hausdorff_mean_rel", "hausdorff_max_rel", "backend"}``.
     """
-    from pipeline.geom_error import hausdorff
+    from pipeline.mesh.geom_error import hausdorff
 
     if prim.mode != 4:
         raise DecimationError(f"only triangle primitives (mode 4) can be decimated, got mode {prim.mode}")
@@ -597,7 +597,7 @@ def decimate_primitive(
         moved = np.linalg.norm(positions - prim.positions[src], axis=1) > 0
         interp = None
         if moved.any():
-            from pipeline.geom_error import closest_on_surface
+            from pipeline.mesh.geom_error import closest_on_surface
 
             ti, bary = closest_on_surface(positions[moved], prim.positions, tris)
             interp = (moved, tris[ti], bary)
@@ -613,7 +613,7 @@ def decimate_primitive(
         overrides, interp = None, None
     else:
         src, positions, out_tris, overrides = _meshlab(prim, tris, target, lock_borders, lock_mask, aggressiveness)
-        from pipeline.geom_error import closest_on_surface
+        from pipeline.mesh.geom_error import closest_on_surface
 
         ti, bary = closest_on_surface(positions, prim.positions, tris)
         interp = (np.ones(len(positions), dtype=bool), tris[ti], bary)

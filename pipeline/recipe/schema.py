@@ -20,17 +20,17 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
-from pipeline.budget import BudgetSpec
+from pipeline.budget.check import BudgetSpec
 from pipeline.errors import InputError
+from pipeline.gltf.select import validate_selector
 from pipeline.ops import load_ops
-from pipeline.select import validate_selector
 
 RECIPE_VERSION = 1
 
 
 def _validation_model():
     try:
-        from pipeline.validation import ValidationOptions
+        from pipeline.recipe.validation import ValidationOptions
     except ImportError:  # render validation not installed in this build
         return dict[str, Any]
     return ValidationOptions
@@ -91,7 +91,7 @@ def _known_keys(model_cls, loc: tuple, data: dict) -> list[str]:
             mod = load_ops().get(op)
             return list(mod.Options.model_fields) if mod else []
         if loc and loc[0] == "budget":
-            from pipeline.budget import PartBudget
+            from pipeline.budget.check import PartBudget
 
             return list((PartBudget if "parts" in loc else BudgetSpec).model_fields)
         if loc and loc[0] == "validation":

@@ -16,7 +16,7 @@ Attributes at a midpoint
 * ``JOINTS_n``/``WEIGHTS_n``: the union of both endpoints' influences, each weighted
   1/2, weights of a joint present at both ends summed, the 4 largest kept and
   renormalised to sum 1 (in ``JOINTS_0``/``WEIGHTS_0``; further sets are zero there),
-  the same rule :mod:`pipeline.decimation` uses;
+  the same rule :mod:`pipeline.mesh.decimation` uses;
 * other integer attributes (ids): the first endpoint's value;
 * morph target deltas: the mean (a morph is linear in its deltas, so the subdivided
   mesh morphs exactly like the original).
@@ -28,8 +28,8 @@ import re
 
 import numpy as np
 
-from pipeline.asset import Primitive
-from pipeline.decimation import top4_weights
+from pipeline.gltf.asset import Primitive
+from pipeline.mesh.decimation import top4_weights
 
 _SKIN = re.compile(r"^(JOINTS|WEIGHTS)_(\d+)$")
 

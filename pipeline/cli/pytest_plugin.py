@@ -53,8 +53,8 @@ class GoldenImage:
         """Assert ``image`` matches the golden ``name``; returns the comparison numbers."""
         import numpy as np
 
-        from pipeline.images import write_rgba
         from pipeline.render.imgdiff import as_float_rgb, compare_images, diff_image, flip_map
+        from pipeline.texture.images import write_rgba
 
         golden = self.path(name)
         obtained = golden.with_name(f"{name}.obtained.png")
@@ -106,9 +106,9 @@ def avatar_render():
     """Render an asset (``Asset`` or path) headless; see the module docstring."""
 
     def _render(asset, view: str = "face", rig: str = "three_point_fill", size: int = 256, supersample: int = 2, pose: str = "rest", frame=None):
-        from pipeline import gltf_io
+        from pipeline.gltf import io as gltf_io
+        from pipeline.recipe.validation import resolve_pose_spec
         from pipeline.render import render_asset
-        from pipeline.validation import resolve_pose_spec
 
         if isinstance(asset, (str, Path)):
             asset = gltf_io.load(asset)

@@ -15,10 +15,10 @@ import sys
 from pipeline.errors import InputError
 
 COMMAND_MODULES = [
-    "pipeline.commands",
-    "pipeline.render.cli",
-    "pipeline.anim_cli",
-    "pipeline.reference.cli",
+    "pipeline.cli.commands",
+    "pipeline.cli.render",
+    "pipeline.cli.animate",
+    "pipeline.cli.make_reference",
 ]
 
 

@@ -6,9 +6,9 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline import gltf_io
 from pipeline.errors import InputError
-from pipeline.stats import measure
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.stats import measure
 
 
 def register(sub) -> None:
@@ -58,7 +58,7 @@ def cmd_inspect(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from pipeline.runner import run_recipe
+    from pipeline.recipe.runner import run_recipe
 
     code, report, out_dir = run_recipe(args.recipe, args.out, progress=not args.no_progress)
     if args.json:
@@ -67,13 +67,13 @@ def cmd_run(args) -> int:
 
 
 def cmd_budget(args) -> int:
-    from pipeline.budget import BudgetSpec, check, format_table, junit_xml
+    from pipeline.budget.check import BudgetSpec, check, format_table, junit_xml
 
     if args.preset:
         spec = BudgetSpec(preset=args.preset)
         source = "--preset"
     else:
-        from pipeline.recipe import load_recipe
+        from pipeline.recipe.schema import load_recipe
 
         rec, _ = load_recipe(args.recipe)
         if rec.budget is None:
@@ -94,7 +94,7 @@ def cmd_budget(args) -> int:
 
 
 def cmd_schema(args) -> int:
-    from pipeline.recipe import json_schema
+    from pipeline.recipe.schema import json_schema
 
     print(json.dumps(json_schema(), indent=2))
     return 0

@@ -14,7 +14,7 @@ Conventions
   :meth:`Primitive.triangles` returns ``(t, 3)`` triangles for mode 4 (and 5/6 fans
   and strips are converted on load).
 * Matrices are ordinary row-major ``4x4`` numpy matrices acting on column vectors
-  (``M @ p``); glTF's column-major storage is converted in :mod:`pipeline.gltf_io`.
+  (``M @ p``); glTF's column-major storage is converted in :mod:`pipeline.gltf.io`.
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ class Image:
 
     def size(self) -> tuple[int, int]:
         """(width, height) read from the PNG/JPEG header without decoding pixels."""
-        from pipeline.images import image_size
+        from pipeline.texture.images import image_size
 
         return image_size(self.data)
 

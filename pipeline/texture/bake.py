@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.cardfit import Card
-from pipeline.images import linear_to_srgb, srgb_to_linear
+from pipeline.mesh.cardfit import Card
+from pipeline.texture.images import linear_to_srgb, srgb_to_linear
 
 
 @dataclass
@@ -105,7 +105,7 @@ def card_samples(card: Card, size: int, supersample: int):
 
     Returns ``(texel, pos, nrm)``: the flat texel index ``row * size + col`` of each
     sample and its world position and unit normal on the card, using the same
-    quad split as :func:`pipeline.cardfit.card_mesh`.
+    quad split as :func:`pipeline.mesh.cardfit.card_mesh`.
     """
     x0, y0, w, h = card.rect
     k = supersample

@@ -1,6 +1,6 @@
 """Budgets: platform presets, custom and per-part limits, results, JUnit/JSON output.
 
-Limits are upper bounds on the figures of :mod:`pipeline.stats` (see there for how
+Limits are upper bounds on the figures of :mod:`pipeline.gltf.stats` (see there for how
 each is counted).  VRChat counts skinned meshes as mesh nodes with a skin and
 material slots as primitives, which is what ``skinned_meshes`` and
 ``material_slots`` are.  Texture memory limits are in MiB (``texture_mb``).
@@ -15,10 +15,10 @@ from xml.sax.saxutils import escape
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from pipeline.asset import Asset
 from pipeline.errors import InputError
-from pipeline.select import names_match, select
-from pipeline.stats import totals
+from pipeline.gltf.asset import Asset
+from pipeline.gltf.select import names_match, select
+from pipeline.gltf.stats import totals
 
 LIMIT_METRICS = (
     "triangles",
@@ -90,7 +90,7 @@ class Limits(BaseModel):
 class PartBudget(Limits):
     """Limits for the sub-meshes a selector picks (``[budget.parts.<name>]``)."""
 
-    select: list[str] = Field(description="Sub-mesh selectors (see pipeline.select).")
+    select: list[str] = Field(description="Sub-mesh selectors (see pipeline.gltf.select).")
     exclude: list[str] = Field(default_factory=list)
     allow_empty: bool = Field(False, description="A part matching nothing counts as 0 instead of an error.")
 

@@ -18,8 +18,8 @@ import difflib
 import re
 from fnmatch import fnmatchcase
 
-from pipeline.asset import Asset, SubMesh
 from pipeline.errors import InputError
+from pipeline.gltf.asset import Asset, SubMesh
 
 
 def _candidates(asset: Asset, sm: SubMesh) -> list[str]:
