@@ -374,7 +374,7 @@ def test_alpha_parts_merge_as_double_sided_unless_disabled():
 
 def test_factor_only_roughness_map_is_small_next_to_a_full_size_occlusion_map(tmp_path):
     """Per-part roughness constants go in a 1/8-size map; a textured occlusion map stays full size (no ORM packing)."""
-    from pipeline.texture.images import image_size
+    from pipeline.gltf.images import image_size
     from tests.test_atlas import _add_texture, _pattern, _quantised
 
     a = _rig()

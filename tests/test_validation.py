@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from pipeline.anim.posespec import resolve_pose_spec
 from pipeline.errors import InputError
-from pipeline.recipe.validation import ValidationOptions, resolve_pose_spec, rig_timings, run_validation
+from pipeline.recipe.validation import ValidationOptions, rig_timings, run_validation
 
 
 def _without(asset, prefix: str):
@@ -152,7 +153,7 @@ def test_bone_map_reaches_sign_poses(makehuman_path):
     """A renamed wrist breaks the built-in map; `bone_map` in [validation] repairs it."""
     from pipeline.errors import InputError
     from pipeline.gltf import io as gltf_io
-    from pipeline.recipe.validation import ValidationOptions, resolve_pose_spec
+    from pipeline.recipe.validation import ValidationOptions
 
     a = gltf_io.load(makehuman_path)
     a.nodes[a.node_index("wrist.L")].name = "L_wrist_custom"
@@ -165,9 +166,9 @@ def test_bone_map_reaches_sign_poses(makehuman_path):
 
 
 def test_rotation_pose_spec_opens_the_jaw(reference_path):
+    from pipeline.anim.posespec import resolve_pose_spec
     from pipeline.errors import InputError
     from pipeline.gltf import io as gltf_io
-    from pipeline.recipe.validation import resolve_pose_spec
 
     a = gltf_io.load(reference_path)
     world, morphs = resolve_pose_spec(a, "rotate:jaw:x:20")

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from pipeline.errors import InputError
+from pipeline.files import atomic_write
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.stats import measure
 
@@ -83,7 +84,7 @@ def cmd_budget(args) -> int:
     asset = gltf_io.load(args.file)
     rows = check(asset, spec, source)
     if args.junit:
-        gltf_io.atomic_write(Path(args.junit), junit_xml(rows, file=args.file).encode("utf-8"))
+        atomic_write(Path(args.junit), junit_xml(rows, file=args.file).encode("utf-8"))
     if args.json:
         print(json.dumps({"file": args.file, "results": rows, "passed": all(r["ok"] for r in rows)}, indent=2))
     else:

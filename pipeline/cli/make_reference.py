@@ -9,7 +9,8 @@ from pathlib import Path
 
 def _run(args) -> int:
     from pipeline.errors import InputError
-    from pipeline.gltf.io import atomic_write, to_glb_bytes
+    from pipeline.files import atomic_write
+    from pipeline.gltf.io import to_glb_bytes
     from pipeline.reference import DEFAULT_PATH, build_reference
 
     out = Path(args.out) if args.out else DEFAULT_PATH

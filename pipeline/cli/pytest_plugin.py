@@ -106,8 +106,8 @@ def avatar_render():
     """Render an asset (``Asset`` or path) headless; see the module docstring."""
 
     def _render(asset, view: str = "face", rig: str = "three_point_fill", size: int = 256, supersample: int = 2, pose: str = "rest", frame=None):
+        from pipeline.anim.posespec import resolve_pose_spec
         from pipeline.gltf import io as gltf_io
-        from pipeline.recipe.validation import resolve_pose_spec
         from pipeline.render import render_asset
 
         if isinstance(asset, (str, Path)):

@@ -39,8 +39,8 @@ def register(sub) -> None:
 
 
 def cmd_render(args) -> int:
+    from pipeline.anim.posespec import resolve_pose_spec
     from pipeline.gltf import io as gltf_io
-    from pipeline.recipe.validation import resolve_pose_spec
     from pipeline.render import render_views, time_rig
     from pipeline.render.cameras import VIEWS
     from pipeline.render.rigs import RIGS

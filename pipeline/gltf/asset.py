@@ -94,7 +94,7 @@ class Image:
 
     def size(self) -> tuple[int, int]:
         """(width, height) read from the PNG/JPEG header without decoding pixels."""
-        from pipeline.texture.images import image_size
+        from pipeline.gltf.images import image_size
 
         return image_size(self.data)
 

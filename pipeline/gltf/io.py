@@ -19,15 +19,14 @@ from __future__ import annotations
 
 import base64
 import json
-import os
 import struct
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from pipeline.errors import InputError
+from pipeline.files import atomic_write
 from pipeline.gltf.asset import (
     Animation,
     AnimationChannel,
@@ -679,24 +678,6 @@ def to_glb_bytes(asset: Asset) -> bytes:
         g = pygltflib.GLTF2.from_dict(doc)
     g.set_binary_blob(blob)
     return b"".join(g.save_to_bytes())
-
-
-def atomic_write(path, data: bytes) -> None:
-    """Write via a temp file in the same folder and rename, so readers never see half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; outputs get normal permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def save(asset: Asset, path, *, refuse: list | None = None) -> None:

@@ -67,7 +67,7 @@ def _grow(tris_w: np.ndarray, mark: np.ndarray, rings: int) -> np.ndarray:
 
 
 def _pose_worlds(asset: Asset, poses: list[str]) -> list:
-    from pipeline.recipe.validation import resolve_pose_spec
+    from pipeline.anim.posespec import resolve_pose_spec
 
     out = []
     for spec in poses:

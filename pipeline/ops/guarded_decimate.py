@@ -241,7 +241,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
             rel = f"{_slug(options.name or NAME)}_{_slug(sm.name)}_silhouette_{res['worst_view']}.png"
             path = ctx.out_dir / rel
             path.parent.mkdir(parents=True, exist_ok=True)
-            from pipeline.gltf.io import atomic_write
+            from pipeline.files import atomic_write
 
             atomic_write(path, encode_png(pair_image(*masks)))
             ctx.attachments.append(rel)

@@ -189,7 +189,7 @@ def render_html(report: dict, out_dir: Path) -> str:
 
 def write_html(report: dict, out_dir: Path) -> Path:
     """Write ``out_dir/report.html`` atomically and return its path."""
-    from pipeline.gltf.io import atomic_write
+    from pipeline.files import atomic_write
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

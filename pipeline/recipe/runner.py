@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from pipeline.errors import InputError
+from pipeline.files import atomic_write
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.select import select
 from pipeline.gltf.stats import measure, totals
@@ -123,9 +124,9 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
         for f in sorted(staging.rglob("*")):
             if f.is_file():
                 dest = out_dir / f.relative_to(staging)
-                gltf_io.atomic_write(dest, f.read_bytes())
+                atomic_write(dest, f.read_bytes())
                 f.unlink()
-    gltf_io.atomic_write(out_dir / "report.json", (json.dumps(report, indent=2, default=_json_default) + "\n").encode())
+    atomic_write(out_dir / "report.json", (json.dumps(report, indent=2, default=_json_default) + "\n").encode())
     try:
         from pipeline.recipe.report_html import write_html
     except ImportError:

@@ -28,10 +28,9 @@ import re
 from pathlib import Path
 from typing import Literal
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from pipeline.errors import InputError
+from pipeline.anim.posespec import morph_names, resolve_pose_spec
 from pipeline.gltf.asset import Asset
 from pipeline.render.cameras import VIEWS as _VIEWS
 
@@ -123,79 +122,6 @@ class ValidationOptions(BaseModel):
         return Threshold(**merged)
 
 
-# ----------------------------------------------------------------------------- poses
-def _morph_names(asset: Asset) -> set[str]:
-    return {n for m in asset.meshes for n in (m.target_names or [])}
-
-
-def rotation_pose(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses"):
-    """World matrices for ``rotate:<joint>:<x|y|z>:<degrees>[;...]`` (rotations about joint-local axes).
-
-    Sign poses need not open the jaw or turn the head, yet the open mouth (tongue, the
-    inside of the teeth card) and a head turn are what NMS and decimation must survive.
-    """
-    from scipy.spatial.transform import Rotation
-
-    local: dict[int, np.ndarray] = {}
-    for part in spec.split(";"):
-        bits = part.strip().split(":")
-        if len(bits) != 4 or bits[0] != "rotate" or bits[2] not in ("x", "y", "z"):
-            raise InputError(source, place, f"pose {spec!r}: expected rotate:<joint>:<x|y|z>:<degrees>")
-        try:
-            ni = asset.node_index(bits[1])
-        except KeyError:
-            raise InputError(source, place, f"pose {spec!r}: no joint named {bits[1]!r}") from None
-        try:
-            deg = float(bits[3])
-        except ValueError:
-            raise InputError(source, place, f"pose {spec!r}: {bits[3]!r} is not a number of degrees") from None
-        r = np.eye(4)
-        r[:3, :3] = Rotation.from_euler(bits[2], deg, degrees=True).as_matrix()
-        local[ni] = local.get(ni, asset.nodes[ni].local_matrix()) @ r
-    return asset.world_matrices(local)
-
-
-def resolve_pose_spec(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses", strict: bool = True, bone_map: dict | None = None):
-    """``(world matrices or None, morph weights or None)`` for a pose spec.
-
-    ``strict=False`` is used on the *output* of a recipe: a morph it lost is a fidelity
-    failure that the images will show, not bad input.
-    """
-    spec = spec.strip()
-    if spec in ("", "rest", "bind"):
-        return None, None
-    if spec.startswith("rotate:"):
-        return rotation_pose(asset, spec, source=source, place=place), None
-    if "=" in spec:
-        morphs: dict[str, float] = {}
-        for part in spec.split(","):
-            name, eq, val = part.partition("=")
-            name = name.strip()
-            try:
-                w = float(val)
-            except ValueError:
-                raise InputError(source, place, f"pose {spec!r}: {part!r} is not name=weight") from None
-            if not eq or not name:
-                raise InputError(source, place, f"pose {spec!r}: {part!r} is not name=weight")
-            morphs[name] = w
-        known = _morph_names(asset)
-        missing = [n for n in morphs if n not in known]
-        if missing and strict:
-            hint = f"; available: {', '.join(sorted(known)[:20])}" if known else "; the avatar has no named morph targets"
-            raise InputError(source, place, f"pose {spec!r}: morph target {missing[0]!r} not found{hint}")
-        return None, morphs
-    try:
-        from pipeline.anim.poses import resolve_pose
-    except ImportError:
-        raise InputError(source, place, f"pose {spec!r}: named sign poses need pipeline.anim.poses, which this build lacks") from None
-    try:
-        local, morphs = resolve_pose(asset, spec, bone_map=bone_map)
-    except (KeyError, ValueError) as e:
-        raise InputError(source, place, f"pose {spec!r}: {e.args[0] if e.args else e}") from None
-    world = asset.world_matrices(local) if local else None
-    return world, (morphs or None)
-
-
 def _slug(s: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", s).strip("_") or "pose"
 
@@ -227,7 +153,7 @@ def run_validation(source: Asset, output: Asset, options: ValidationOptions, out
         kw = {"rig": options.rig, "size": options.size, "supersample": options.supersample, "frame": frame}
         before = render_views(source, options.views, world=w_src, morphs=m_src, **kw)
         after = render_views(output, options.views, world=w_out, morphs=m_out, **kw)
-        lost = sorted(set(m_src or {}) - _morph_names(output))
+        lost = sorted(set(m_src or {}) - morph_names(output))
         for view in options.views:
             cam = view_camera(frame, view)
             masks = region_masks(frame, cam, options.size)
@@ -276,4 +202,4 @@ def rig_timings(out_dir: Path) -> list[dict]:
     return json.loads(p.read_text())
 
 
-__all__ = ["ValidationOptions", "Threshold", "ThresholdOverride", "run_validation", "resolve_pose_spec", "rig_timings", "REGIONS"]
+__all__ = ["ValidationOptions", "Threshold", "ThresholdOverride", "run_validation", "rig_timings", "REGIONS"]

@@ -28,7 +28,7 @@ def reference_bytes() -> bytes:
 
 def write_reference(path=DEFAULT_PATH) -> Path:
     """Generate and atomically write the reference avatar GLB; returns the path."""
-    from pipeline.gltf.io import atomic_write
+    from pipeline.files import atomic_write
 
     path = Path(path)
     atomic_write(path, reference_bytes())

@@ -1,0 +1,82 @@
+"""Pose specs, the one grammar for validation poses, hidden-surface poses and ``render --pose``.
+
+``rest`` (or ``bind``, or empty): the node rest pose; ``name=weight[,name=weight]``: morph
+target weights by name; ``rotate:<joint>:<x|y|z>:<degrees>[;...]``: joint-local rotations;
+anything else is a named sign pose (``THINK@0.5``, see :mod:`pipeline.anim.poses`).  Errors are
+:class:`~pipeline.errors.InputError` naming the recipe (or argument) and the place.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from pipeline.anim.poses import resolve_pose
+from pipeline.errors import InputError
+from pipeline.gltf.asset import Asset
+
+
+def morph_names(asset: Asset) -> set[str]:
+    return {n for m in asset.meshes for n in (m.target_names or [])}
+
+
+def rotation_pose(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses"):
+    """World matrices for ``rotate:<joint>:<x|y|z>:<degrees>[;...]`` (rotations about joint-local axes).
+
+    Sign poses need not open the jaw or turn the head, yet the open mouth (tongue, the
+    inside of the teeth card) and a head turn are what NMS and decimation must survive.
+    """
+    local: dict[int, np.ndarray] = {}
+    for part in spec.split(";"):
+        bits = part.strip().split(":")
+        if len(bits) != 4 or bits[0] != "rotate" or bits[2] not in ("x", "y", "z"):
+            raise InputError(source, place, f"pose {spec!r}: expected rotate:<joint>:<x|y|z>:<degrees>")
+        try:
+            ni = asset.node_index(bits[1])
+        except KeyError:
+            raise InputError(source, place, f"pose {spec!r}: no joint named {bits[1]!r}") from None
+        try:
+            deg = float(bits[3])
+        except ValueError:
+            raise InputError(source, place, f"pose {spec!r}: {bits[3]!r} is not a number of degrees") from None
+        r = np.eye(4)
+        r[:3, :3] = Rotation.from_euler(bits[2], deg, degrees=True).as_matrix()
+        local[ni] = local.get(ni, asset.nodes[ni].local_matrix()) @ r
+    return asset.world_matrices(local)
+
+
+def resolve_pose_spec(asset: Asset, spec: str, *, source: str = "recipe", place: str = "validation.poses", strict: bool = True, bone_map: dict | None = None):
+    """``(world matrices or None, morph weights or None)`` for a pose spec.
+
+    ``strict=False`` is used on the *output* of a recipe: a morph it lost is a fidelity
+    failure that the images will show, not bad input.
+    """
+    spec = spec.strip()
+    if spec in ("", "rest", "bind"):
+        return None, None
+    if spec.startswith("rotate:"):
+        return rotation_pose(asset, spec, source=source, place=place), None
+    if "=" in spec:
+        morphs: dict[str, float] = {}
+        for part in spec.split(","):
+            name, eq, val = part.partition("=")
+            name = name.strip()
+            try:
+                w = float(val)
+            except ValueError:
+                raise InputError(source, place, f"pose {spec!r}: {part!r} is not name=weight") from None
+            if not eq or not name:
+                raise InputError(source, place, f"pose {spec!r}: {part!r} is not name=weight")
+            morphs[name] = w
+        known = morph_names(asset)
+        missing = [n for n in morphs if n not in known]
+        if missing and strict:
+            hint = f"; available: {', '.join(sorted(known)[:20])}" if known else "; the avatar has no named morph targets"
+            raise InputError(source, place, f"pose {spec!r}: morph target {missing[0]!r} not found{hint}")
+        return None, morphs
+    try:
+        local, morphs = resolve_pose(asset, spec, bone_map=bone_map)
+    except (KeyError, ValueError) as e:
+        raise InputError(source, place, f"pose {spec!r}: {e.args[0] if e.args else e}") from None
+    world = asset.world_matrices(local) if local else None
+    return world, (morphs or None)
