@@ -62,8 +62,7 @@ def main() -> int:
 
         asset, label = load(MAKEHUMAN), "MakeHuman mh_female_ponytail.glb (163 joints)"
     else:
-        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-        from test_anim import humanoid
+        from tests.builders import humanoid
 
         asset, label = humanoid(), "synthetic VRM skeleton"
     sk = Skeleton.from_asset(asset)

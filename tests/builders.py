@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import json
+import math
+import struct
+
 import numpy as np
 
-from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive, Skin
+from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, Texture
+from pipeline.texture import atlas as atl
+from pipeline.texture.images import encode_png
 
 
 def grid(nx: int = 4, ny: int = 8, size=(0.2, 1.0)):
@@ -78,3 +84,288 @@ def box_asset(name: str = "Box", material_name: str = "mat", n_boxes: int = 1) -
         a.nodes.append(Node(name=nm, mesh=k, translation=(2.0 * k, 0, 0)))
         a.scenes[0]["nodes"].append(k)
     return a
+
+
+# ---------------------------------------------------------------- from test_anim.py
+def humanoid(names: dict[str, str] | None = None, lower=0.26, hand=0.25, bent=0.0, root_rot=None) -> Asset:
+    """A T-pose VRM-named skeleton (Y up, facing +Z, left = +X), no meshes.
+
+    ``bent`` bends the rest elbows forward by that many degrees; ``hand`` is the
+    forearm length (0 makes a zero-length bone); ``root_rot`` rotates an armature above.
+    """
+    names = names or {}
+    nodes: list[Node] = []
+
+    def add(name, parent, t):
+        nodes.append(Node(name=names.get(name, name), translation=tuple(float(v) for v in t)))
+        i = len(nodes) - 1
+        if parent is not None:
+            nodes[parent].children.append(i)
+        return i
+
+    arm = add("Armature", None, (0, 0, 0))
+    if root_rot is not None:
+        nodes[arm].rotation = tuple(root_rot)
+    hips = add("hips", arm, (0, 1.0, 0))
+    spine = add("spine", hips, (0, 0.1, 0))
+    chest = add("chest", spine, (0, 0.15, 0))
+    upper = add("upperChest", chest, (0, 0.15, 0))
+    neck = add("neck", upper, (0, 0.1, 0))
+    head = add("head", neck, (0, 0.1, 0))
+    add("leftEye", head, (0.03, 0.07, 0.08))
+    add("rightEye", head, (-0.03, 0.07, 0.08))
+    b = math.radians(bent)
+    for s, sx in (("left", 1.0), ("right", -1.0)):
+        sh = add(f"{s}Shoulder", upper, (0.03 * sx, 0.08, 0))
+        ua = add(f"{s}UpperArm", sh, (0.12 * sx, 0, 0))
+        la = add(f"{s}LowerArm", ua, (lower * sx, 0, 0))
+        hd = add(f"{s}Hand", la, (hand * math.cos(b) * sx, 0, hand * math.sin(b)))
+        for f, z in (("Thumb", 0.03), ("Index", 0.02), ("Middle", 0.0), ("Ring", -0.015), ("Little", -0.03)):
+            p = add(f"{s}{f}Proximal", hd, (0.08 * sx if f != "Thumb" else 0.03 * sx, 0, z))
+            m = add(f"{s}{f}Intermediate", p, (0.035 * sx, 0, 0))
+            add(f"{s}{f}Distal", m, (0.025 * sx, 0, 0))
+    a = Asset(nodes=nodes)
+    joints = list(range(1, len(nodes)))
+    a.skins = [Skin(joints=joints, inverse_bind_matrices=np.tile(np.eye(4), (len(joints), 1, 1)))]
+    a.scenes = [{"nodes": [0]}]
+    W = a.world_matrices()
+    a.skins[0].inverse_bind_matrices = np.linalg.inv(W[joints])
+    return a
+
+
+# ---------------------------------------------------------------- from test_gltf_io.py
+def glb_parts(data: bytes):
+    jlen = struct.unpack("<I", data[12:16])[0]
+    doc = json.loads(data[20 : 20 + jlen])
+    rest = data[20 + jlen :]
+    blen = struct.unpack("<I", rest[:4])[0]
+    return doc, rest[8 : 8 + blen]
+
+
+def glb_bytes(doc: dict, blob: bytes) -> bytes:
+    j = json.dumps(doc).encode()
+    j += b" " * (-len(j) % 4)
+    blob = blob + b"\0" * (-len(blob) % 4)
+    body = struct.pack("<I4s", len(j), b"JSON") + j + struct.pack("<I4s", len(blob), b"BIN\0") + blob
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+# ---------------------------------------------------------------- from test_cards_synth.py
+EYE_L = np.array([0.031, 1.57, 0.12])
+
+
+EYE_R = np.array([-0.031, 1.57, 0.12])
+
+
+JAW = np.array([0.0, 1.50, 0.06])
+
+
+def _lash_tube(path: np.ndarray, r0: float, r1: float, sides: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """A tapered tube along ``path`` (k, 3): vertices and triangles (closed at the tip)."""
+    k = len(path)
+    t = np.gradient(path, axis=0)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    a = np.cross(t, [0.3, 0.9, 0.1])
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = np.cross(t, a)
+    r = np.linspace(r0, r1, k)[:, None, None]
+    ang = np.linspace(0, 2 * np.pi, sides, endpoint=False)
+    ring = np.cos(ang)[None, :, None] * a[:, None, :] + np.sin(ang)[None, :, None] * b[:, None, :]
+    v = (path[:, None, :] + r * ring).reshape(-1, 3)
+    idx = np.arange(k * sides).reshape(k, sides)
+    tris = []
+    for s in range(sides):
+        s2 = (s + 1) % sides
+        p, q, rr, w = idx[:-1, s], idx[:-1, s2], idx[1:, s2], idx[1:, s]
+        tris += [np.stack([p, q, rr], 1), np.stack([p, rr, w], 1)]
+    return v, np.concatenate(tris)
+
+
+def lash_geometry(n_upper: int = 40, n_lower: int = 24, segments: int = 6):
+    """Positions, triangles, per-vertex (eye 0/1, upper bool) of synthetic lashes."""
+    verts, tris, eye_of, upper_of = [], [], [], []
+    base = 0
+    lat, up, fwd = np.eye(3)
+    for e, c in enumerate((EYE_L, EYE_R)):
+        for upper, n, length, span in ((True, n_upper, 0.009, 1.1), (False, n_lower, 0.005, 0.9)):
+            for th in np.linspace(-span, span, n):
+                sgn = 1.0 if upper else -1.0
+                radial = np.sin(th) * lat + sgn * np.cos(th) * up
+                root = c + 0.0125 * radial * np.array([1.15, 0.8, 1]) + 0.009 * fwd
+                t = np.linspace(0, 1, segments + 1)[:, None]
+                path = root + length * (t * (0.55 * radial + 0.8 * fwd) + t**2 * 0.45 * sgn * up)
+                v, f = _lash_tube(path, 0.00018, 0.00004)
+                verts.append(v)
+                tris.append(f + base)
+                base += len(v)
+                eye_of.append(np.full(len(v), e))
+                upper_of.append(np.full(len(v), upper))
+    return np.concatenate(verts), np.concatenate(tris), np.concatenate(eye_of), np.concatenate(upper_of)
+
+
+def _head_skeleton(a: Asset) -> None:
+    """Nodes: Armature -> head -> (eye.L, eye.R, jaw); skin joints [head, eye.L, eye.R, jaw]."""
+    a.nodes = [
+        Node(name="Armature", children=[1]),
+        Node(name="head", translation=(0.0, 1.45, 0.0), children=[2, 3, 4]),
+        Node(name="eye.L", translation=tuple(EYE_L - [0, 1.45, 0])),
+        Node(name="eye.R", translation=tuple(EYE_R - [0, 1.45, 0])),
+        Node(name="jaw", translation=tuple(JAW - [0, 1.45, 0])),
+    ]
+    ibm = np.tile(np.eye(4), (4, 1, 1))
+    for k, p in enumerate([np.array([0, 1.45, 0]), EYE_L, EYE_R, JAW]):
+        ibm[k, :3, 3] = -p
+    a.skins = [Skin(joints=[1, 2, 3, 4], inverse_bind_matrices=ibm, name="skin")]
+    a.scenes = [{"name": "Scene", "nodes": [0]}]
+    a.scene = 0
+
+
+def lash_asset(**kw) -> Asset:
+    """Skinned synthetic lashes with ``blink_L``/``blink_R`` morphs (upper lashes move down 6 mm)."""
+    P, T, eye_of, upper_of = lash_geometry(**kw)
+    n = len(P)
+    joints = np.zeros((n, 4), np.uint16)
+    weights = np.zeros((n, 4), np.float32)
+    weights[:, 0] = 1.0
+    targets = []
+    for e in (0, 1):
+        d = np.zeros((n, 3), np.float32)
+        d[(eye_of == e) & upper_of, 1] = -0.006
+        targets.append({"POSITION": d})
+    prim = Primitive(
+        attributes={"POSITION": P.astype(np.float32), "JOINTS_0": joints, "WEIGHTS_0": weights},
+        indices=T.astype(np.uint32).reshape(-1),
+        material=0,
+        targets=targets,
+    )
+    a = Asset()
+    _head_skeleton(a)
+    a.materials = [Material(name="lash", base_color_factor=(0.05, 0.04, 0.04, 1.0), metallic_factor=0.0)]
+    a.meshes = [Mesh("Eyelashes", [prim], weights=[0.0, 0.0], target_names=["blink_L", "blink_R"])]
+    a.nodes.append(Node(name="Eyelashes", mesh=0, skin=0))
+    a.scenes[0]["nodes"].append(len(a.nodes) - 1)
+    return a
+
+
+def teeth_geometry(per_arch: int = 12, subdiv: int = 2):
+    """Squashed spheres along two parabolic arches; returns P, T, lower flag per vertex."""
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=subdiv)
+    verts, tris, lower = [], [], []
+    base = 0
+    for is_lower, y in ((False, 1.512), (True, 1.500)):
+        for x in np.linspace(-0.022, 0.022, per_arch):
+            z = 0.10 - 55.0 * x * x  # arch bows forward at the incisors
+            tangent = np.array([1.0, 0.0, -110.0 * x])
+            tangent /= np.linalg.norm(tangent)
+            normal = np.cross([0, 1, 0], tangent)
+            R = np.stack([tangent, [0, 1, 0], normal], 1)
+            v = (s.vertices * [0.0018, 0.0055, 0.0028]) @ R.T + [x, y, z]
+            verts.append(v)
+            tris.append(s.faces + base)
+            base += len(v)
+            lower.append(np.full(len(v), is_lower))
+    return np.concatenate(verts), np.concatenate(tris), np.concatenate(lower)
+
+
+def teeth_asset(**kw) -> Asset:
+    """Skinned synthetic teeth: upper on ``head`` (joint 0), lower on ``jaw`` (joint 3)."""
+    P, T, lower = teeth_geometry(**kw)
+    n = len(P)
+    joints = np.zeros((n, 4), np.uint16)
+    joints[lower, 0] = 3
+    weights = np.zeros((n, 4), np.float32)
+    weights[:, 0] = 1.0
+    prim = Primitive(
+        attributes={"POSITION": P.astype(np.float32), "JOINTS_0": joints, "WEIGHTS_0": weights},
+        indices=T.astype(np.uint32).reshape(-1),
+        material=0,
+    )
+    a = Asset()
+    _head_skeleton(a)
+    a.materials = [Material(name="teeth", base_color_factor=(0.9, 0.88, 0.8, 1.0), metallic_factor=0.0)]
+    a.meshes = [Mesh("Teeth", [prim])]
+    a.nodes.append(Node(name="Teeth", mesh=0, skin=0))
+    a.scenes[0]["nodes"].append(len(a.nodes) - 1)
+    return a
+
+
+# ---------------------------------------------------------------- from test_decimate.py
+def tube_primitive(around: int = 32, along: int = 48) -> Primitive:
+    """Open tube along +Y with a UV seam (split column), a 3-joint skin blend and one morph bump."""
+    th = np.linspace(0, 2 * np.pi, around + 1)  # last column duplicates the first: UV seam
+    ys = np.linspace(0, 1.0, along + 1)
+    T, Y = np.meshgrid(th, ys)
+    r = 0.1 + 0.02 * np.sin(3 * Y * np.pi)
+    pos = np.stack([r * np.cos(T), Y, r * np.sin(T)], axis=-1).reshape(-1, 3)
+    pos[np.isclose(T.ravel(), 2 * np.pi)] = pos[np.isclose(T.ravel(), 0)]  # exact seam positions
+    uv = np.stack([T.ravel() / (2 * np.pi), 1 - Y.ravel()], axis=1)
+    nrm = np.stack([np.cos(T), np.zeros_like(T), np.sin(T)], axis=-1).reshape(-1, 3)
+    cols = around + 1
+    i = (np.arange(along)[:, None] * cols + np.arange(around)[None, :]).ravel()
+    a, b, c, d = i, i + 1, i + cols, i + cols + 1
+    tris = np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)]).astype(np.uint32)
+    y = pos[:, 1]
+    w1 = np.clip((y - 0.23) / 0.2, 0, 1)
+    w2 = np.clip((y - 0.56) / 0.2, 0, 1)
+    weights = np.stack([1 - w1, w1 - w2, w2, np.zeros_like(y)], axis=1)
+    joints = np.tile(np.array([0, 1, 2, 0], np.uint16), (len(pos), 1))
+    bump = np.exp(-(((y - 0.5) / 0.08) ** 2)) * np.clip(np.cos(T.ravel()), 0, None)
+    delta = np.zeros_like(pos)
+    delta[:, 0] = 0.04 * bump * np.cos(T.ravel())
+    delta[:, 2] = 0.04 * bump * np.sin(T.ravel())
+    return Primitive(
+        attributes={
+            "POSITION": pos.astype(np.float32),
+            "NORMAL": nrm.astype(np.float32),
+            "TEXCOORD_0": uv.astype(np.float32),
+            "JOINTS_0": joints,
+            "WEIGHTS_0": weights.astype(np.float32),
+        },
+        indices=tris.reshape(-1),
+        material=0,
+        targets=[{"POSITION": delta.astype(np.float32)}],
+    )
+
+
+def tube_asset(around: int = 32, along: int = 48) -> Asset:
+    """A skinned tube (3-joint chain along +Y) with a UV seam and one morph ``blink_L``."""
+    prim = tube_primitive(around, along)
+    ast = Asset()
+    ast.materials = [Material(name="skin")]
+    ast.meshes = [Mesh("Tube", [prim], weights=[0.0], target_names=["blink_L"])]
+    ast.nodes = [
+        Node(name="Armature", children=[1, 4]),
+        Node(name="j0", children=[2]),
+        Node(name="j1", children=[3], translation=(0, 0.33, 0)),
+        Node(name="j2", translation=(0, 0.33, 0)),
+        Node(name="Tube", mesh=0, skin=0),
+    ]
+    ibm = np.tile(np.eye(4), (3, 1, 1))
+    ibm[1, 1, 3] = -0.33
+    ibm[2, 1, 3] = -0.66
+    ast.skins = [Skin(joints=[1, 2, 3], inverse_bind_matrices=ibm)]
+    ast.scenes = [{"nodes": [0]}]
+    return ast
+
+
+# ---------------------------------------------------------------- from test_atlas.py
+def add_texture(asset: Asset, rgba: np.ndarray, wrap=atl.REPEAT) -> int:
+    asset.images.append(Image(encode_png(rgba)))
+    asset.samplers.append(Sampler(wrap_s=wrap, wrap_t=wrap))
+    asset.textures.append(Texture(source=len(asset.images) - 1, sampler=len(asset.samplers) - 1))
+    return len(asset.textures) - 1
+
+
+def pattern(w: int, h: int, seed: int) -> np.ndarray:
+    """A smooth (bilinear-friendly) colour pattern, distinct per seed."""
+    y, x = np.mgrid[0:h, 0:w] + 0.5
+    r = 0.5 + 0.4 * np.sin(2 * np.pi * x / w * 2 + seed)
+    g = 0.5 + 0.4 * np.cos(2 * np.pi * y / h * 3 + seed)
+    b = 0.5 + 0.4 * np.sin(2 * np.pi * (x / w + y / h) + 2 * seed)
+    return np.stack([r, g, b, np.ones_like(r)], axis=2).astype(np.float32)
+
+
+def quantised(rgba):
+    return np.round(rgba * 255) / 255

@@ -13,7 +13,7 @@ from pipeline.gltf import io as gltf_io
 from pipeline.gltf.stats import totals
 from pipeline.recipe.runner import run_recipe
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

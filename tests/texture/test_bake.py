@@ -145,7 +145,7 @@ def test_op_writes_png_with_openimageio(tmp_path):
     from pipeline.ops import cards
     from pipeline.ops.base import OpContext
     from pipeline.texture.images import read_rgba
-    from tests.test_cards_synth import lash_asset
+    from tests.builders import lash_asset
 
     a = lash_asset(n_upper=10, n_lower=6)
     ctx = OpContext(out_dir=tmp_path)

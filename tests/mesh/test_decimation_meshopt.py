@@ -9,7 +9,7 @@ from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive
 from pipeline.mesh.decimation import border_vertices, decimate_primitive, weld_by_position
 from pipeline.ops import decimate as op
 from pipeline.ops.base import OpContext
-from tests.test_decimate import tube_primitive
+from tests.builders import tube_primitive
 
 pytest.importorskip("meshoptimizer")
 

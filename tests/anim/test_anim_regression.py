@@ -22,9 +22,9 @@ from pipeline.anim.ik import ArmIK
 from pipeline.anim.runtime import Animator, AnimOptions
 from pipeline.anim.skeleton import Skeleton
 from pipeline.anim.spine import SpineSolver
-from tests.test_anim import humanoid
+from tests.builders import humanoid
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 TOL = 1e-9
 
 MODES = {

@@ -13,7 +13,7 @@ from pipeline.gltf.io import load, to_glb_bytes
 from pipeline.ops import cards, load_ops
 from pipeline.ops.base import OpContext, OpError
 from pipeline.texture.images import decode_rgba
-from tests.test_cards_synth import EYE_L, EYE_R, lash_asset, teeth_asset
+from tests.builders import EYE_L, EYE_R, lash_asset, teeth_asset
 
 
 def _run(asset, kind, **kw):

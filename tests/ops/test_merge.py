@@ -231,11 +231,11 @@ def test_weight_animations_move_to_the_merged_node():
 
 
 def test_textured_parts_merge_and_roundtrip(tmp_path):
-    from tests.test_atlas import _add_texture, _pattern, _quantised
+    from tests.builders import add_texture, pattern, quantised
 
     a = _rig()
-    tex = _quantised(_pattern(64, 32, 1))
-    a.materials[1].base_color_texture = TextureRef(_add_texture(a, tex))
+    tex = quantised(pattern(64, 32, 1))
+    a.materials[1].base_color_texture = TextureRef(add_texture(a, tex))
     tri_before = sum(a.primitive(s).triangle_count for s in a.submeshes())
     m = _run(a)
     assert m["texture_bytes_after"] > 0 and m["atlases"][0]["width"] >= 64
@@ -375,13 +375,13 @@ def test_alpha_parts_merge_as_double_sided_unless_disabled():
 def test_factor_only_roughness_map_is_small_next_to_a_full_size_occlusion_map(tmp_path):
     """Per-part roughness constants go in a 1/8-size map; a textured occlusion map stays full size (no ORM packing)."""
     from pipeline.gltf.images import image_size
-    from tests.test_atlas import _add_texture, _pattern, _quantised
+    from tests.builders import add_texture, pattern, quantised
 
     a = _rig()
-    tex = _quantised(_pattern(256, 128, 1))
-    occ = _quantised(_pattern(256, 128, 2))
-    a.materials[1].base_color_texture = TextureRef(_add_texture(a, tex))
-    a.materials[1].occlusion_texture = TextureRef(_add_texture(a, occ))
+    tex = quantised(pattern(256, 128, 1))
+    occ = quantised(pattern(256, 128, 2))
+    a.materials[1].base_color_texture = TextureRef(add_texture(a, tex))
+    a.materials[1].occlusion_texture = TextureRef(add_texture(a, occ))
     for m, r in zip(a.materials, (0.3, 0.6, 0.9)):
         m.roughness_factor, m.metallic_factor = r, 0.0
     m = _run(a)

@@ -5,26 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.gltf.asset import Asset, Image, Material, Sampler, Texture, TextureRef
+from pipeline.gltf.asset import Asset, Material, TextureRef
 from pipeline.texture import atlas as atl
-from pipeline.texture.images import encode_png
-from tests.builders import grid
-
-
-def _add_texture(asset: Asset, rgba: np.ndarray, wrap=atl.REPEAT) -> int:
-    asset.images.append(Image(encode_png(rgba)))
-    asset.samplers.append(Sampler(wrap_s=wrap, wrap_t=wrap))
-    asset.textures.append(Texture(source=len(asset.images) - 1, sampler=len(asset.samplers) - 1))
-    return len(asset.textures) - 1
-
-
-def _pattern(w: int, h: int, seed: int) -> np.ndarray:
-    """A smooth (bilinear-friendly) colour pattern, distinct per seed."""
-    y, x = np.mgrid[0:h, 0:w] + 0.5
-    r = 0.5 + 0.4 * np.sin(2 * np.pi * x / w * 2 + seed)
-    g = 0.5 + 0.4 * np.cos(2 * np.pi * y / h * 3 + seed)
-    b = 0.5 + 0.4 * np.sin(2 * np.pi * (x / w + y / h) + 2 * seed)
-    return np.stack([r, g, b, np.ones_like(r)], axis=2).astype(np.float32)
+from tests.builders import add_texture, grid, pattern, quantised
 
 
 def _part(name, mat, mi, uv_scale=1.0, uv_offset=0.0, n=(4, 4)):
@@ -48,15 +31,11 @@ def _src_colour(tex_rgba, uv, factor=(1, 1, 1, 1), wrap=atl.REPEAT):
     return np.concatenate([atl.linear_to_srgb(atl.srgb_to_linear(s[:, :3]) * f[:3]), s[:, 3:] * f[3]], axis=1)
 
 
-def _quantised(rgba):
-    return np.round(rgba * 255) / 255
-
-
 def test_textures_of_different_sizes_and_factor_only(rng):
     a = Asset()
-    t64 = _quantised(_pattern(64, 64, 1))
-    t128 = _quantised(_pattern(128, 32, 2))
-    i64, i128 = _add_texture(a, t64), _add_texture(a, t128)
+    t64 = quantised(pattern(64, 64, 1))
+    t128 = quantised(pattern(128, 32, 2))
+    i64, i128 = add_texture(a, t64), add_texture(a, t128)
     a.materials = [
         Material("a", base_color_texture=TextureRef(i64), base_color_factor=(1.0, 0.5, 0.5, 1.0)),
         Material("b", base_color_texture=TextureRef(i128)),
@@ -83,8 +62,8 @@ def test_repeating_uvs_are_baked_not_clipped(rng):
     """UVs over 0..2 with REPEAT (and MIRRORED_REPEAT) sample the repeated texture in the atlas."""
     for wrap in (atl.REPEAT, atl.MIRROR):
         a = Asset()
-        tex = _quantised(_pattern(32, 32, 3))
-        a.materials = [Material("knit", base_color_texture=TextureRef(_add_texture(a, tex, wrap)))]
+        tex = quantised(pattern(32, 32, 3))
+        a.materials = [Material("knit", base_color_texture=TextureRef(add_texture(a, tex, wrap)))]
         part = _part("knit", a.materials[0], 0, uv_scale=2.0, uv_offset=-0.5)
         at = atl.build_atlas(a, [part])
         assert at.report[0]["method"] == "box"
@@ -99,8 +78,8 @@ def test_repeating_uvs_are_baked_not_clipped(rng):
 
 def test_many_repeats_are_unwrapped_and_baked(rng):
     a = Asset()
-    tex = _quantised(_pattern(16, 16, 4))
-    a.materials = [Material("knit", base_color_texture=TextureRef(_add_texture(a, tex)))]
+    tex = quantised(pattern(16, 16, 4))
+    a.materials = [Material("knit", base_color_texture=TextureRef(add_texture(a, tex)))]
     part = _part("knit", a.materials[0], 0, uv_scale=(1.2, 6.0), n=(6, 6))
     at = atl.build_atlas(a, [part], atl.AtlasOptions(box_max_tiles=4.0))
     lay = at.layouts[0]
@@ -122,7 +101,7 @@ def test_mip_level_3_does_not_bleed_between_charts():
     for k, (w, h) in enumerate(sizes):
         tex = np.ones((h, w, 4), np.float32)
         tex[..., :3] = colours[k]
-        mats.append(Material(f"t{k}", base_color_texture=TextureRef(_add_texture(a, tex))))
+        mats.append(Material(f"t{k}", base_color_texture=TextureRef(add_texture(a, tex))))
     mats += [Material("p0", base_color_factor=(1, 0, 1, 1)), Material("p1", base_color_factor=(0, 0, 0, 1))]
     want = [c for c in colours[:4]] + [(1, 0, 1), (0, 0, 0)]
     a.materials = mats
@@ -141,9 +120,9 @@ def test_mip_level_3_does_not_bleed_between_charts():
 
 def test_atlas_size_limit_and_texel_density_report():
     a = Asset()
-    big = _quantised(_pattern(1024, 1024, 5))
-    small = _quantised(_pattern(64, 64, 6))
-    a.materials = [Material("big", base_color_texture=TextureRef(_add_texture(a, big))), Material("small", base_color_texture=TextureRef(_add_texture(a, small)))]
+    big = quantised(pattern(1024, 1024, 5))
+    small = quantised(pattern(64, 64, 6))
+    a.materials = [Material("big", base_color_texture=TextureRef(add_texture(a, big))), Material("small", base_color_texture=TextureRef(add_texture(a, small)))]
     parts = [_part("big", a.materials[0], 0), _part("small", a.materials[1], 1)]
     at = atl.build_atlas(a, parts, atl.AtlasOptions(max_size=512))
     assert max(at.width, at.height) <= 512
@@ -154,10 +133,10 @@ def test_atlas_size_limit_and_texel_density_report():
 
 def test_slots_share_one_layout_and_factors_fold_in():
     a = Asset()
-    base = _quantised(_pattern(32, 32, 7))
+    base = quantised(pattern(32, 32, 7))
     nrm = np.zeros((32, 32, 4), np.float32)
     nrm[..., :] = (0.7, 0.4, 0.9, 1.0)
-    ib, inn = _add_texture(a, base), _add_texture(a, nrm)
+    ib, inn = add_texture(a, base), add_texture(a, nrm)
     a.materials = [
         Material("skin", base_color_texture=TextureRef(ib), normal_texture=TextureRef(inn), roughness_factor=0.6, metallic_factor=0.0),
         Material("cloth", base_color_factor=(0.3, 0.3, 0.8, 1.0), roughness_factor=0.9, metallic_factor=0.0),
@@ -208,9 +187,9 @@ def test_base_colour_at_every_vertex_and_inside_seam_triangles_matches_source(rn
     every triangle, the atlas must give the source's colour the short way round.
     """
     a = Asset()
-    tex = _quantised(_pattern(64, 64, 3))
-    other = _quantised(_pattern(32, 32, 5))
-    it, io = _add_texture(a, tex), _add_texture(a, other)
+    tex = quantised(pattern(64, 64, 3))
+    other = quantised(pattern(32, 32, 5))
+    it, io = add_texture(a, tex), add_texture(a, other)
     a.materials = [Material("eye", base_color_texture=TextureRef(it)), Material("skin", base_color_texture=TextureRef(io))]
     pos, uv, tris = _ring()
     parts = [atl.AtlasPart("eye", a.materials[0], 0, tris, pos, {0: uv}), _part("skin", a.materials[1], 1)]
@@ -250,10 +229,10 @@ def test_seams_are_left_alone_without_repeat_and_on_tiled_charts():
 def test_per_part_constant_maps_are_small_and_constant_maps_dropped():
     """Factor-only roughness that differs per part lives in a 1/8-size map; a constant map becomes factors."""
     a = Asset()
-    ta, tb = _add_texture(a, _quantised(_pattern(256, 256, 1))), _add_texture(a, _quantised(_pattern(128, 128, 2)))
+    ta, tb = add_texture(a, quantised(pattern(256, 256, 1))), add_texture(a, quantised(pattern(128, 128, 2)))
     flat = np.zeros((16, 16, 4), np.float32)
     flat[...] = (0.5, 0.5, 1.0, 1.0)
-    tn = _add_texture(a, flat)
+    tn = add_texture(a, flat)
     a.materials = [
         Material("skin", base_color_texture=TextureRef(ta), roughness_factor=0.62, metallic_factor=0.0, normal_texture=TextureRef(tn)),
         Material("eye", base_color_texture=TextureRef(tb), roughness_factor=0.15, metallic_factor=0.0),
@@ -279,9 +258,9 @@ def test_per_part_constant_maps_are_small_and_constant_maps_dropped():
 def test_repeating_charts_give_way_to_fixed_ones():
     """Density priority: a face-like part keeps full density, the baked-out knit takes what is left."""
     a = Asset()
-    face = _quantised(_pattern(256, 256, 7))
-    knit = _quantised(_pattern(32, 32, 8))
-    a.materials = [Material("face", base_color_texture=TextureRef(_add_texture(a, face))), Material("knit", base_color_texture=TextureRef(_add_texture(a, knit)))]
+    face = quantised(pattern(256, 256, 7))
+    knit = quantised(pattern(32, 32, 8))
+    a.materials = [Material("face", base_color_texture=TextureRef(add_texture(a, face))), Material("knit", base_color_texture=TextureRef(add_texture(a, knit)))]
     parts = [_part("face", a.materials[0], 0), _part("knit", a.materials[1], 1, uv_scale=(20.0, 20.0), n=(8, 8))]
     opt = atl.AtlasOptions(max_size=512)
     at = atl.build_atlas(a, parts, opt)
@@ -297,9 +276,9 @@ def test_repeating_charts_give_way_to_fixed_ones():
 def test_full_density_box_copies_texels_on_the_source_mip_grid():
     """A box at density 1 starting mid-texel is a texel copy, aligned so 2x2 and 4x4 mips match the source's."""
     a = Asset()
-    tex = _quantised(np.random.default_rng(3).random((64, 64, 4)).astype(np.float32))
+    tex = quantised(np.random.default_rng(3).random((64, 64, 4)).astype(np.float32))
     tex[..., 3] = 1.0
-    a.materials = [Material("skin", base_color_texture=TextureRef(_add_texture(a, tex))), Material("flat", base_color_factor=(0.2, 0.3, 0.4, 1.0))]
+    a.materials = [Material("skin", base_color_texture=TextureRef(add_texture(a, tex))), Material("flat", base_color_factor=(0.2, 0.3, 0.4, 1.0))]
     parts = [_part("skin", a.materials[0], 0, uv_scale=0.7, uv_offset=-0.163), _part("flat", a.materials[1], 1)]
     at = atl.build_atlas(a, parts)
     lay = at.layouts[0]
@@ -322,9 +301,9 @@ def test_full_density_box_copies_texels_on_the_source_mip_grid():
 def test_overdense_parts_are_stored_at_whole_mip_levels():
     """An eyelash-like part (a texture on a tiny surface) is stored at a power-of-two fraction, with a note."""
     a = Asset()
-    skin = _quantised(_pattern(256, 256, 9))
-    lash = _quantised(_pattern(64, 64, 10))
-    a.materials = [Material("skin", base_color_texture=TextureRef(_add_texture(a, skin))), Material("lash", base_color_texture=TextureRef(_add_texture(a, lash)))]
+    skin = quantised(pattern(256, 256, 9))
+    lash = quantised(pattern(64, 64, 10))
+    a.materials = [Material("skin", base_color_texture=TextureRef(add_texture(a, skin))), Material("lash", base_color_texture=TextureRef(add_texture(a, lash)))]
     small = _part("lash", a.materials[1], 1)
     small.positions = small.positions * 0.05  # 20x the texels per metre of the skin
     parts = [_part("skin", a.materials[0], 0), small]

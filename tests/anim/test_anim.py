@@ -14,53 +14,7 @@ from pipeline.anim.noise import NoiseConfig, NoiseField
 from pipeline.anim.skeleton import Skeleton, resolve_bone_map
 from pipeline.anim.spine import SpineConfig, SpineSolver, euler_xyz_quat, smoothstep, spine_angles, spread_weights
 from pipeline.anim.timing import StaggerConfig, joint_offsets
-from pipeline.gltf.asset import Asset, Node, Skin
-
-
-def humanoid(names: dict[str, str] | None = None, lower=0.26, hand=0.25, bent=0.0, root_rot=None) -> Asset:
-    """A T-pose VRM-named skeleton (Y up, facing +Z, left = +X), no meshes.
-
-    ``bent`` bends the rest elbows forward by that many degrees; ``hand`` is the
-    forearm length (0 makes a zero-length bone); ``root_rot`` rotates an armature above.
-    """
-    names = names or {}
-    nodes: list[Node] = []
-
-    def add(name, parent, t):
-        nodes.append(Node(name=names.get(name, name), translation=tuple(float(v) for v in t)))
-        i = len(nodes) - 1
-        if parent is not None:
-            nodes[parent].children.append(i)
-        return i
-
-    arm = add("Armature", None, (0, 0, 0))
-    if root_rot is not None:
-        nodes[arm].rotation = tuple(root_rot)
-    hips = add("hips", arm, (0, 1.0, 0))
-    spine = add("spine", hips, (0, 0.1, 0))
-    chest = add("chest", spine, (0, 0.15, 0))
-    upper = add("upperChest", chest, (0, 0.15, 0))
-    neck = add("neck", upper, (0, 0.1, 0))
-    head = add("head", neck, (0, 0.1, 0))
-    add("leftEye", head, (0.03, 0.07, 0.08))
-    add("rightEye", head, (-0.03, 0.07, 0.08))
-    b = math.radians(bent)
-    for s, sx in (("left", 1.0), ("right", -1.0)):
-        sh = add(f"{s}Shoulder", upper, (0.03 * sx, 0.08, 0))
-        ua = add(f"{s}UpperArm", sh, (0.12 * sx, 0, 0))
-        la = add(f"{s}LowerArm", ua, (lower * sx, 0, 0))
-        hd = add(f"{s}Hand", la, (hand * math.cos(b) * sx, 0, hand * math.sin(b)))
-        for f, z in (("Thumb", 0.03), ("Index", 0.02), ("Middle", 0.0), ("Ring", -0.015), ("Little", -0.03)):
-            p = add(f"{s}{f}Proximal", hd, (0.08 * sx if f != "Thumb" else 0.03 * sx, 0, z))
-            m = add(f"{s}{f}Intermediate", p, (0.035 * sx, 0, 0))
-            add(f"{s}{f}Distal", m, (0.025 * sx, 0, 0))
-    a = Asset(nodes=nodes)
-    joints = list(range(1, len(nodes)))
-    a.skins = [Skin(joints=joints, inverse_bind_matrices=np.tile(np.eye(4), (len(joints), 1, 1)))]
-    a.scenes = [{"nodes": [0]}]
-    W = a.world_matrices()
-    a.skins[0].inverse_bind_matrices = np.linalg.inv(W[joints])
-    return a
+from tests.builders import humanoid
 
 
 @pytest.fixture(scope="module")

@@ -9,70 +9,14 @@ import pytest
 from pydantic import ValidationError
 
 from pipeline.anim.skinning import posed_positions
-from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive, Skin, SubMesh
+from pipeline.gltf.asset import Asset, Material, Node, SubMesh
 from pipeline.mesh.decimation import border_vertices, decimate_primitive, deformation_guide, weld_by_position
 from pipeline.mesh.geom_error import hausdorff
 from pipeline.ops import decimate as op
 from pipeline.ops.base import OpContext
-
+from tests.builders import tube_asset
 
 # ------------------------------------------------------------------------ builders
-def tube_primitive(around: int = 32, along: int = 48) -> Primitive:
-    """Open tube along +Y with a UV seam (split column), a 3-joint skin blend and one morph bump."""
-    th = np.linspace(0, 2 * np.pi, around + 1)  # last column duplicates the first: UV seam
-    ys = np.linspace(0, 1.0, along + 1)
-    T, Y = np.meshgrid(th, ys)
-    r = 0.1 + 0.02 * np.sin(3 * Y * np.pi)
-    pos = np.stack([r * np.cos(T), Y, r * np.sin(T)], axis=-1).reshape(-1, 3)
-    pos[np.isclose(T.ravel(), 2 * np.pi)] = pos[np.isclose(T.ravel(), 0)]  # exact seam positions
-    uv = np.stack([T.ravel() / (2 * np.pi), 1 - Y.ravel()], axis=1)
-    nrm = np.stack([np.cos(T), np.zeros_like(T), np.sin(T)], axis=-1).reshape(-1, 3)
-    cols = around + 1
-    i = (np.arange(along)[:, None] * cols + np.arange(around)[None, :]).ravel()
-    a, b, c, d = i, i + 1, i + cols, i + cols + 1
-    tris = np.concatenate([np.stack([a, c, b], 1), np.stack([b, c, d], 1)]).astype(np.uint32)
-    y = pos[:, 1]
-    w1 = np.clip((y - 0.23) / 0.2, 0, 1)
-    w2 = np.clip((y - 0.56) / 0.2, 0, 1)
-    weights = np.stack([1 - w1, w1 - w2, w2, np.zeros_like(y)], axis=1)
-    joints = np.tile(np.array([0, 1, 2, 0], np.uint16), (len(pos), 1))
-    bump = np.exp(-(((y - 0.5) / 0.08) ** 2)) * np.clip(np.cos(T.ravel()), 0, None)
-    delta = np.zeros_like(pos)
-    delta[:, 0] = 0.04 * bump * np.cos(T.ravel())
-    delta[:, 2] = 0.04 * bump * np.sin(T.ravel())
-    return Primitive(
-        attributes={
-            "POSITION": pos.astype(np.float32),
-            "NORMAL": nrm.astype(np.float32),
-            "TEXCOORD_0": uv.astype(np.float32),
-            "JOINTS_0": joints,
-            "WEIGHTS_0": weights.astype(np.float32),
-        },
-        indices=tris.reshape(-1),
-        material=0,
-        targets=[{"POSITION": delta.astype(np.float32)}],
-    )
-
-
-def tube_asset(around: int = 32, along: int = 48) -> Asset:
-    """A skinned tube (3-joint chain along +Y) with a UV seam and one morph ``blink_L``."""
-    prim = tube_primitive(around, along)
-    ast = Asset()
-    ast.materials = [Material(name="skin")]
-    ast.meshes = [Mesh("Tube", [prim], weights=[0.0], target_names=["blink_L"])]
-    ast.nodes = [
-        Node(name="Armature", children=[1, 4]),
-        Node(name="j0", children=[2]),
-        Node(name="j1", children=[3], translation=(0, 0.33, 0)),
-        Node(name="j2", translation=(0, 0.33, 0)),
-        Node(name="Tube", mesh=0, skin=0),
-    ]
-    ibm = np.tile(np.eye(4), (3, 1, 1))
-    ibm[1, 1, 3] = -0.33
-    ibm[2, 1, 3] = -0.66
-    ast.skins = [Skin(joints=[1, 2, 3], inverse_bind_matrices=ibm)]
-    ast.scenes = [{"nodes": [0]}]
-    return ast
 
 
 def rot(axis: str, deg: float) -> np.ndarray:

@@ -7,8 +7,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.gltf import io as gltf_io
-from tests.builders import skinned_strip
-from tests.test_gltf_io import _glb, _glb_parts
+from tests.builders import glb_bytes, glb_parts, skinned_strip
 
 
 @pytest.fixture()
@@ -31,10 +30,10 @@ def _inspect_fails(path, capsys, *needles):
 
 
 def _mutate(good_glb, tmp_path, fn, name="bad.glb"):
-    doc, blob = _glb_parts(good_glb.read_bytes())
+    doc, blob = glb_parts(good_glb.read_bytes())
     blob = fn(doc, blob) or blob
     p = tmp_path / name
-    p.write_bytes(_glb(doc, blob))
+    p.write_bytes(glb_bytes(doc, blob))
     return p
 
 

@@ -11,7 +11,7 @@ import pytest
 from pipeline.ops import guarded_decimate as gd
 from pipeline.ops.base import OpContext
 from pipeline.render.silhouette import compare_masks
-from tests.test_decimate import tube_asset
+from tests.builders import tube_asset
 
 FAST = dict(resolution=256, iterations=3)
 

@@ -2,30 +2,13 @@
 
 import base64
 import json
-import struct
 
 import numpy as np
 import pytest
 
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.stats import measure
-from tests.builders import skinned_strip
-
-
-def _glb_parts(data: bytes):
-    jlen = struct.unpack("<I", data[12:16])[0]
-    doc = json.loads(data[20 : 20 + jlen])
-    rest = data[20 + jlen :]
-    blen = struct.unpack("<I", rest[:4])[0]
-    return doc, rest[8 : 8 + blen]
-
-
-def _glb(doc: dict, blob: bytes) -> bytes:
-    j = json.dumps(doc).encode()
-    j += b" " * (-len(j) % 4)
-    blob = blob + b"\0" * (-len(blob) % 4)
-    body = struct.pack("<I4s", len(j), b"JSON") + j + struct.pack("<I4s", len(blob), b"BIN\0") + blob
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+from tests.builders import glb_bytes, glb_parts, skinned_strip
 
 
 def test_skinned_morph_roundtrip(tmp_path):
@@ -72,7 +55,7 @@ def test_gltf_with_external_and_data_uri_buffers(tmp_path):
 def test_quantised_normalised_and_sparse_decoded(tmp_path):
     a = skinned_strip()
     data = gltf_io.to_glb_bytes(a)
-    doc, blob = _glb_parts(data)
+    doc, blob = glb_parts(data)
     blob = bytearray(blob)
     prim = doc["meshes"][0]["primitives"][0]
     uv = a.meshes[0].primitives[0].attributes["TEXCOORD_0"]
@@ -97,7 +80,7 @@ def test_quantised_normalised_and_sparse_decoded(tmp_path):
     prim["targets"] = [{"POSITION": len(doc["accessors"]) - 1}]
     doc["buffers"][0]["byteLength"] = len(blob)
     p = tmp_path / "q.glb"
-    p.write_bytes(_glb(doc, bytes(blob)))
+    p.write_bytes(glb_bytes(doc, bytes(blob)))
     b = gltf_io.load(p)
     pb = b.meshes[0].primitives[0]
     assert pb.attributes["TEXCOORD_0"].dtype == np.float32
@@ -170,7 +153,7 @@ def test_interleaved_vertex_buffer_with_accessor_offsets(tmp_path):
     doc["accessors"][attrs["NORMAL"]].update(bufferView=vi, byteOffset=12)
     doc["buffers"][0]["byteLength"] = len(blob)
     p = tmp_path / "inter.glb"
-    p.write_bytes(_glb(doc, bytes(blob)))
+    p.write_bytes(glb_bytes(doc, bytes(blob)))
     b = gltf_io.load(p)
     np.testing.assert_array_equal(b.meshes[0].primitives[0].attributes["POSITION"], pos)
     np.testing.assert_array_equal(b.meshes[0].primitives[0].attributes["NORMAL"], nrm)

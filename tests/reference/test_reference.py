@@ -14,7 +14,7 @@ import pytest
 from pipeline.anim.skinning import posed_positions
 from pipeline.gltf.asset import SubMesh
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 COMMITTED = REPO / "assets_src" / "reference_avatar.glb"
 
 BUDGET = {"Eyelashes": 17356, "Hair": 8088, "Head": 6180, "Sweater": 8300, "Hand.L": 3922, "Hand.R": 3922}
