@@ -7,6 +7,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.gltf import io as gltf_io
+from pipeline.gltf.writer import to_document
 from tests.builders import glb_bytes, glb_parts, skinned_strip
 
 
@@ -94,7 +95,7 @@ def test_nan_positions(good_glb, tmp_path, capsys):
 
 
 def test_missing_external_file(good_glb, tmp_path, capsys):
-    doc, blob = gltf_io.to_document(skinned_strip())
+    doc, blob = to_document(skinned_strip())
     doc["buffers"] = [{"byteLength": len(blob), "uri": "nothere.bin"}]
     p = tmp_path / "ext.gltf"
     p.write_text(json.dumps(doc))
@@ -104,7 +105,7 @@ def test_missing_external_file(good_glb, tmp_path, capsys):
 def test_uri_escaping_folder(good_glb, tmp_path, capsys):
     sub = tmp_path / "sub"
     sub.mkdir()
-    doc, blob = gltf_io.to_document(skinned_strip())
+    doc, blob = to_document(skinned_strip())
     (tmp_path / "secret.bin").write_bytes(blob)
     doc["buffers"] = [{"byteLength": len(blob), "uri": "../secret.bin"}]
     p = sub / "esc.gltf"

@@ -8,6 +8,7 @@ import pytest
 
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.stats import measure
+from pipeline.gltf.writer import to_document
 from tests.builders import glb_bytes, glb_parts, skinned_strip
 
 
@@ -37,7 +38,7 @@ def test_skinned_morph_roundtrip(tmp_path):
 
 def test_gltf_with_external_and_data_uri_buffers(tmp_path):
     a = skinned_strip()
-    doc, blob = gltf_io.to_document(a)
+    doc, blob = to_document(a)
     (tmp_path / "strip.bin").write_bytes(blob)
     doc["buffers"] = [{"byteLength": len(blob), "uri": "strip.bin"}]
     (tmp_path / "ext.gltf").write_text(json.dumps(doc))
@@ -121,7 +122,7 @@ def test_external_image_uri_loaded_and_embedded_on_save(tmp_path):
     a.images = [Image(png, "image/png", "tex")]
     a.textures = [Texture(source=0)]
     a.materials[0].base_color_texture = TextureRef(index=0)
-    doc, blob = gltf_io.to_document(a)
+    doc, blob = to_document(a)
     (tmp_path / "tex dir").mkdir()
     (tmp_path / "tex dir" / "t.png").write_bytes(png)
     doc["images"] = [{"uri": "tex%20dir/t.png", "name": "tex"}]
@@ -142,7 +143,7 @@ def test_interleaved_vertex_buffer_with_accessor_offsets(tmp_path):
     prim = a.meshes[0].primitives[0]
     pos, nrm = prim.attributes["POSITION"], prim.attributes["NORMAL"]
     inter = np.concatenate([pos, nrm], axis=1).astype(np.float32).tobytes()
-    doc, blob = gltf_io.to_document(a)
+    doc, blob = to_document(a)
     blob = bytearray(blob)
     off = len(blob)
     blob += inter

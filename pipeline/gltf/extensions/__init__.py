@@ -1,0 +1,78 @@
+"""Registry of the glTF extensions the tool understands, one module per extension.
+
+Every extension module defines ``EXTENSION``, an :class:`Extension` that states how the
+extension is read, how it is written and what an op that merges or removes geometry must
+remap, so that a new codec or vendor extension has one obvious place to live and the
+reader, the writer and the ops ask the registry instead of keeping their own lists.  Add
+one by creating ``pipeline/gltf/extensions/<name>.py`` and appending it to
+``EXTENSION_MODULES``.
+
+Extensions not in the registry are carried through untouched in the ``extensions``
+dict of the object they sit on (and their names in ``extensionsUsed`` /
+``extensionsRequired``), never dropped silently.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from functools import cache
+
+EXTENSION_MODULES = [
+    "ext_meshopt_compression",
+    "khr_draco_mesh_compression",
+    "khr_mesh_quantization",
+    "khr_texture_transform",
+    "khr_materials",
+]
+
+
+@dataclass(frozen=True)
+class Extension:
+    """What the tool does with one glTF extension (or a family sharing one behaviour).
+
+    Attributes
+    ----------
+    names
+        Exact extension names, or name prefixes ending in ``_`` (``KHR_materials_``).
+    read
+        How loading treats it: ``"decoded"`` (into plain arrays), ``"carried"`` (kept in
+        the owning object's ``extensions``) or ``"refused"`` (an input error).
+    write
+        How saving treats it, in words (the writer emits what the model holds).
+    remap
+        What an op that merges, removes or re-indexes geometry, materials or textures
+        must update, in words; ``""`` when nothing.
+    refused_as
+        For ``read == "refused"``: what the data is, for the message
+        (``"meshopt-compressed"``); the reader adds where and what to do.
+    """
+
+    names: tuple[str, ...]
+    read: str
+    write: str
+    remap: str = ""
+    refused_as: str = ""
+
+    def matches(self, name: str) -> bool:
+        return any(name == n or (n.endswith("_") and name.startswith(n)) for n in self.names)
+
+
+@cache
+def registry() -> tuple[Extension, ...]:
+    """Every registered extension, in ``EXTENSION_MODULES`` order."""
+    return tuple(importlib.import_module(f"{__name__}.{m}").EXTENSION for m in EXTENSION_MODULES)
+
+
+def lookup(name: str) -> Extension | None:
+    """The registered behaviour of extension ``name``, or None for an unknown one (carried)."""
+    return next((e for e in registry() if e.matches(name)), None)
+
+
+def refused(names) -> tuple[str, str] | None:
+    """``(name, refused_as)`` of the first refused extension among ``names``, else None."""
+    for n in names:
+        ext = lookup(n)
+        if ext is not None and ext.read == "refused":
+            return n, ext.refused_as
+    return None
