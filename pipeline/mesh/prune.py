@@ -8,6 +8,7 @@ they appear.  Joints are never pruned (skins reference them).
 from __future__ import annotations
 
 from pipeline.gltf.asset import Asset
+from pipeline.gltf.extensions.khr_materials import texture_infos
 
 
 def prune(asset: Asset) -> dict:
@@ -51,24 +52,12 @@ def prune(asset: Asset) -> dict:
     return removed
 
 
-def _walk_textureinfos(obj):
-    if isinstance(obj, dict):
-        if "index" in obj and isinstance(obj["index"], int) and any(k in obj for k in ("texCoord", "scale", "strength", "extensions")) or (set(obj) <= {"index", "texCoord", "scale", "strength", "extensions", "extras"} and "index" in obj):
-            yield obj
-        for v in obj.values():
-            if isinstance(v, (dict, list)):
-                yield from _walk_textureinfos(v)
-    elif isinstance(obj, list):
-        for v in obj:
-            yield from _walk_textureinfos(v)
-
-
 def _ext_texture_indices(asset: Asset) -> set[int]:
     """Textures referenced from material extensions (KHR_materials_* textureInfo objects)."""
-    return {ti["index"] for mat in asset.materials for ti in _walk_textureinfos(mat.extensions) if 0 <= ti["index"] < len(asset.textures)}
+    return {ti["index"] for mat in asset.materials for ti in texture_infos(mat.extensions) if 0 <= ti["index"] < len(asset.textures)}
 
 
 def _remap_ext_textures(ext: dict, tex_map: dict[int, int]) -> None:
-    for ti in _walk_textureinfos(ext):
+    for ti in texture_infos(ext):
         if ti["index"] in tex_map:
             ti["index"] = tex_map[ti["index"]]
