@@ -72,12 +72,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import xatlas
+from PIL import Image as PILImage
 
 from pipeline.gltf.asset import Asset, Material, TextureRef
-from pipeline.texture.images import linear_to_srgb, srgb_to_linear
+from pipeline.texture.images import decode_rgba, linear_to_srgb, srgb_to_linear
 
-SLOTS = ("baseColorTexture", "metallicRoughnessTexture", "normalTexture", "occlusionTexture", "emissiveTexture")
-SRGB_SLOTS = {"baseColorTexture", "emissiveTexture"}
 ALIGN = 8
 REPEAT, CLAMP, MIRROR = 10497, 33071, 33648
 
@@ -143,7 +143,6 @@ class Atlas:
     repeat_scale: float | None = None  # density scale of unwrapped repeating charts (``scale`` for the rest)
 
 
-# ------------------------------------------------------------------ colour helpers
 # --------------------------------------------------------------- texture transforms
 def texture_transform(ref: TextureRef | None) -> np.ndarray:
     """3x3 matrix of a reference's KHR_texture_transform (identity without one)."""
@@ -210,8 +209,6 @@ class _ImageCache:
         if tex.source is None:
             return None
         if tex.source not in self._full:
-            from pipeline.texture.images import decode_rgba
-
             self._full[tex.source] = decode_rgba(self.asset.images[tex.source].data).astype(np.float32)
         return self._full[tex.source]
 
@@ -224,9 +221,7 @@ class _ImageCache:
         nw, nh = max(1, round(w * density)), max(1, round(h * density))
         key = (self.asset.textures[tex_index].source, nw, nh)
         if key not in self._small:
-            from PIL import Image as _PIL
-
-            chans = [np.asarray(_PIL.fromarray(img[..., c]).resize((nw, nh), _PIL.BOX)) for c in range(img.shape[2])]
+            chans = [np.asarray(PILImage.fromarray(img[..., c]).resize((nw, nh), PILImage.BOX)) for c in range(img.shape[2])]
             self._small[key] = np.stack(chans, axis=2).astype(np.float32)
         return self._small[key]
 
@@ -732,189 +727,340 @@ def _texels_per_uv(asset: Asset, cache: _ImageCache, m: Material, layout_ref: Te
     return tu, tv, biggest
 
 
-def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None = None) -> Atlas:
-    """Lay out ``parts`` in one atlas and resample their textures into it.
+@dataclass
+class _Plan:
+    """The charts collected for one atlas, and what placing each part needs later.
 
-    Raises
-    ------
-    AtlasError
-        When even the palette blocks and padding do not fit in ``max_size``.
+    Parts are planned one by one but placed chart by chart (several parts share a
+    palette block or a material's box), so the per-part results of planning (layout
+    UVs, seam splits, notes) are kept here until the atlas size is known.  ``parts``
+    holds each part's seam-split copy (see :func:`unwrap_seams`) so every later step
+    sees the vertices its layout was made for; ``seam`` maps them back to the source.
     """
-    opt = opt or AtlasOptions()
-    cache = _ImageCache(asset)
-    baked, factors = plan_slots([p.material for p in parts])
-    charts: list[_Chart] = []
-    chart_of: list[int] = [-1] * len(parts)
-    layout_uv: list[np.ndarray | None] = [None] * len(parts)
-    palette_index: dict[tuple, int] = {}
-    box_index: dict[int, int] = {}
-    notes: list[list[str]] = [[] for _ in parts]
-    parts = list(parts)
-    seam: dict[int, np.ndarray] = {}  # part -> source vertex of each of its (seam-split) vertices
 
-    for pi, part in enumerate(parts):
-        m = part.material
-        lref = _layout_ref(m)
-        for slot, ref in m.texture_refs().items():
-            if lref is not None and ref_tex_coord(ref) != ref_tex_coord(lref):
-                notes[pi].append(f"{slot} reads TEXCOORD_{ref_tex_coord(ref)}, not the layout's TEXCOORD_{ref_tex_coord(lref)}: its texture was dropped")
-        raw = None if lref is None else part.uvs.get(ref_tex_coord(lref))
-        if lref is None or raw is None or len(part.triangles) == 0:
-            if lref is not None and raw is None:
-                notes[pi].append(f"textured material but no TEXCOORD_{ref_tex_coord(lref)}: merged as its factors")
-            const = {s: _neutral(s, m) for s in baked}
-            key = tuple(np.round(np.concatenate([const[s] for s in sorted(const)]), 5))
-            if key not in palette_index:
-                palette_index[key] = len(charts)
-                charts.append(_Chart("palette", [], (opt.palette_block, opt.palette_block), False, constant=const))
-            ci = palette_index[key]
-            charts[ci].parts.append(pi)
-            chart_of[pi] = ci
-            continue
-        luv = _apply(texture_transform(lref), raw.astype(np.float64))
-        seam_vmap, seam_tris, luv = unwrap_seams(luv, part.triangles, part.positions, cache.wrap(lref.index))
-        if seam_vmap is not None:
-            # the part's vertices from here on: seam vertices duplicated, one copy a tile over
-            notes[pi].append(f"{len(seam_vmap) - len(part.positions)} seam vertices duplicated so wrapping triangles sample the short way")
-            part = AtlasPart(part.name, part.material, part.material_index, seam_tris, part.positions[seam_vmap], {})
-            parts[pi] = part
-            seam[pi] = seam_vmap
-        layout_uv[pi] = luv
-        used = np.unique(part.triangles.reshape(-1))
-        umin, umax = luv[used].min(0), luv[used].max(0)
-        tu, tv, src_size = _texels_per_uv(asset, cache, m, lref)
-        span = np.maximum(umax - umin, 0)
-        tiles = float(max(span[0], 1e-9) * max(span[1], 1e-9))
-        if tiles > opt.box_max_tiles and len(part.positions):
-            un = _unwrap(part, luv, tu, tv, opt)
-            if un is not None:
-                charts.append(_Chart("unwrap", [pi], un["content"], True, unwrap=un, source_size=src_size))
-                chart_of[pi] = len(charts) - 1
-                continue
-            notes[pi].append("xatlas unwrap failed; baked as a box")
-        key = part.material_index if part.material_index is not None else -1 - pi
-        if key in box_index:
-            ch = charts[box_index[key]]
-            u0, v0, u1, v1 = ch.uv_box
-            u0, v0 = min(u0, umin[0]), min(v0, umin[1])
-            u1, v1 = max(u1, umax[0]), max(v1, umax[1])
-            ch.uv_box = (u0, v0, u1, v1)
-            ch.content = (max((u1 - u0) * tu, 1.0), max((v1 - v0) * tv, 1.0))
-            ch.parts.append(pi)
-            chart_of[pi] = box_index[key]
-            continue
-        box_index[key] = len(charts)
-        charts.append(
-            _Chart("box", [pi], (max(span[0] * tu, 1.0), max(span[1] * tv, 1.0)), True, uv_box=(umin[0], umin[1], umax[0], umax[1]), source_size=src_size)
-        )
-        charts[-1].tpu = (tu, tv)
-        charts[-1].world_density, charts[-1].world_area = _world_density(part, luv, tu, tv)
-        charts[-1].align = min(opt.mip_align, 1 << int(math.log2(max(1, min(src_size)))))
-        chart_of[pi] = len(charts) - 1
+    parts: list[AtlasPart]
+    baked: set[str]
+    layout_uv: list[np.ndarray | None]
+    notes: list[list[str]]
+    charts: list[_Chart] = field(default_factory=list)
+    seam: dict[int, np.ndarray] = field(default_factory=dict)  # part -> source vertex of each of its (seam-split) vertices
+    palette_index: dict[tuple, int] = field(default_factory=dict)  # rounded neutral texels -> palette chart
+    box_index: dict[int, int] = field(default_factory=dict)  # material (or -1 - part) -> box chart
 
-    _cap_overdense(charts, opt, notes)
-    if len(charts) == 1 and charts[0].kind == "palette":
-        # one factor-only look: the material's own factors say it exactly, no texture needed
-        m = parts[0].material
-        factors = {
-            "base_color_factor": tuple(float(x) for x in m.base_color_factor),
-            "metallic_factor": float(m.metallic_factor),
-            "roughness_factor": float(m.roughness_factor),
-            "emissive_factor": tuple(float(x) for x in m.emissive_factor),
-        }
-        lays = [PartLayout("factors", np.zeros((len(p.positions), 2), np.float32), np.arange(len(p.positions)), p.triangles, notes=notes[i]) for i, p in enumerate(parts)]
-        report = [{"part": p.name, "method": "factors", "rect": None, "source_size": None, "texel_density_ratio": None, "notes": notes[i]} for i, p in enumerate(parts)]
-        return Atlas(0, 0, {}, lays, factors, 1.0, report)
-    try:
-        W, H, s_fixed, s_rep, mip_pad, pos = _choose_size(charts, opt)
-    except ValueError as e:
-        raise AtlasError(str(e)) from None
-    images = {slot: np.zeros((H, W, 4), np.float32) for slot in baked}
+
+@dataclass
+class _Canvas:
+    """The atlas images being filled; every slot has the atlas's size until shrunk."""
+
+    width: int
+    height: int
+    images: dict[str, np.ndarray]
+
+
+def _plan_charts(asset: Asset, cache: _ImageCache, parts: list[AtlasPart], baked: set[str], opt: AtlasOptions) -> _Plan:
+    """Sort every part into a palette, box or unwrap chart before any size is chosen.
+
+    The atlas size depends on every chart's content at full density, so all charts
+    must exist before packing; parts are visited in order, which fixes the order of
+    the charts and therefore the packing.
+    """
+    plan = _Plan(list(parts), baked, [None] * len(parts), [[] for _ in parts])
+    for pi in range(len(plan.parts)):
+        _plan_part(plan, pi, asset, cache, opt)
+    return plan
+
+
+def _plan_part(plan: _Plan, pi: int, asset: Asset, cache: _ImageCache, opt: AtlasOptions) -> None:
+    """Choose one part's chart: palette without usable UVs, unwrap for many repeats, else box.
+
+    A box keeps the source's UV layout exactly (one affine map) and is preferred; only
+    when its UVs span more than ``box_max_tiles`` tiles would a box hold mostly
+    repeats, so the part is unwrapped instead (falling back to a box if xatlas fails).
+    """
+    part = plan.parts[pi]
+    m = part.material
+    lref = _layout_ref(m)
+    _note_other_tex_coords(m, lref, plan.notes[pi])
+    raw = None if lref is None else part.uvs.get(ref_tex_coord(lref))
+    if lref is None or raw is None or len(part.triangles) == 0:
+        if lref is not None and raw is None:
+            plan.notes[pi].append(f"textured material but no TEXCOORD_{ref_tex_coord(lref)}: merged as its factors")
+        _add_palette(plan, pi, m, opt)
+        return
+    luv = _layout_uv_split_seams(plan, pi, lref, raw, cache)
+    part = plan.parts[pi]
+    plan.layout_uv[pi] = luv
+    used = np.unique(part.triangles.reshape(-1))
+    umin, umax = luv[used].min(0), luv[used].max(0)
+    tu, tv, src_size = _texels_per_uv(asset, cache, m, lref)
+    span = np.maximum(umax - umin, 0)
+    tiles = float(max(span[0], 1e-9) * max(span[1], 1e-9))
+    if tiles > opt.box_max_tiles and len(part.positions):
+        un = _unwrap(part, luv, tu, tv, opt)
+        if un is not None:
+            plan.charts.append(_Chart("unwrap", [pi], un["content"], True, unwrap=un, source_size=src_size))
+            return
+        plan.notes[pi].append("xatlas unwrap failed; baked as a box")
+    _add_box(plan, pi, luv, (umin, umax, span), (tu, tv), src_size, opt)
+
+
+def _note_other_tex_coords(m: Material, lref: TextureRef | None, notes: list[str]) -> None:
+    """Note each slot whose texture is lost because it reads another UV set than the layout.
+
+    One atlas layout can follow only one TEXCOORD set; a technical artist needs to know
+    which textures that drops, since the merged material silently loses them.
+    """
+    for slot, ref in m.texture_refs().items():
+        if lref is not None and ref_tex_coord(ref) != ref_tex_coord(lref):
+            notes.append(f"{slot} reads TEXCOORD_{ref_tex_coord(ref)}, not the layout's TEXCOORD_{ref_tex_coord(lref)}: its texture was dropped")
+
+
+def _add_palette(plan: _Plan, pi: int, m: Material, opt: AtlasOptions) -> None:
+    """Put a factor-only part into the palette block of its look, shared by equal looks.
+
+    Parts whose neutral texels agree (to 5 decimals) would fill identical blocks, so
+    they share one and the atlas spends no space on duplicates.
+    """
+    const = {s: _neutral(s, m) for s in plan.baked}
+    key = tuple(np.round(np.concatenate([const[s] for s in sorted(const)]), 5))
+    if key not in plan.palette_index:
+        plan.palette_index[key] = len(plan.charts)
+        plan.charts.append(_Chart("palette", [], (opt.palette_block, opt.palette_block), False, constant=const))
+    plan.charts[plan.palette_index[key]].parts.append(pi)
+
+
+def _layout_uv_split_seams(plan: _Plan, pi: int, lref: TextureRef, raw: np.ndarray, cache: _ImageCache) -> np.ndarray:
+    """The part's UVs in layout space, with wrapping seams split (the part is replaced).
+
+    The box must be measured on the UVs the triangles will really sample, so seam
+    vertices are duplicated a tile over before the UV bounds are taken; from here on
+    the plan holds the split part, and ``seam`` records its source vertices.
+    """
+    part = plan.parts[pi]
+    luv = _apply(texture_transform(lref), raw.astype(np.float64))
+    seam_vmap, seam_tris, luv = unwrap_seams(luv, part.triangles, part.positions, cache.wrap(lref.index))
+    if seam_vmap is not None:
+        # the part's vertices from here on: seam vertices duplicated, one copy a tile over
+        plan.notes[pi].append(f"{len(seam_vmap) - len(part.positions)} seam vertices duplicated so wrapping triangles sample the short way")
+        plan.parts[pi] = AtlasPart(part.name, part.material, part.material_index, seam_tris, part.positions[seam_vmap], {})
+        plan.seam[pi] = seam_vmap
+    return luv
+
+
+def _add_box(plan: _Plan, pi: int, luv: np.ndarray, bounds: tuple, tpu: tuple[float, float], src_size: tuple[int, int], opt: AtlasOptions) -> None:
+    """Add a part to its material's box chart, growing the box, or start a new box.
+
+    Parts sharing a material read the same texture, so one box holding the union of
+    their UV bounds stores those texels once; the density and mip grid of the box are
+    taken from its first part.
+    """
+    umin, umax, span = bounds
+    tu, tv = tpu
+    part = plan.parts[pi]
+    key = part.material_index if part.material_index is not None else -1 - pi
+    if key in plan.box_index:
+        ch = plan.charts[plan.box_index[key]]
+        u0, v0, u1, v1 = ch.uv_box
+        u0, v0 = min(u0, umin[0]), min(v0, umin[1])
+        u1, v1 = max(u1, umax[0]), max(v1, umax[1])
+        ch.uv_box = (u0, v0, u1, v1)
+        ch.content = (max((u1 - u0) * tu, 1.0), max((v1 - v0) * tv, 1.0))
+        ch.parts.append(pi)
+        return
+    plan.box_index[key] = len(plan.charts)
+    ch = _Chart("box", [pi], (max(span[0] * tu, 1.0), max(span[1] * tv, 1.0)), True, uv_box=(umin[0], umin[1], umax[0], umax[1]), source_size=src_size)
+    plan.charts.append(ch)
+    ch.tpu = (tu, tv)
+    ch.world_density, ch.world_area = _world_density(part, luv, tu, tv)
+    ch.align = min(opt.mip_align, 1 << int(math.log2(max(1, min(src_size)))))
+
+
+def _factors_only_atlas(parts: list[AtlasPart], notes: list[list[str]]) -> Atlas:
+    """An atlas with no images, for parts that all share one factor-only look.
+
+    The material's own factors say that look exactly at every distance, while a
+    palette texture would quantise it to 8 bits and cost a texture for nothing.
+    """
+    m = parts[0].material
+    factors = {
+        "base_color_factor": tuple(float(x) for x in m.base_color_factor),
+        "metallic_factor": float(m.metallic_factor),
+        "roughness_factor": float(m.roughness_factor),
+        "emissive_factor": tuple(float(x) for x in m.emissive_factor),
+    }
+    lays = [PartLayout("factors", np.zeros((len(p.positions), 2), np.float32), np.arange(len(p.positions)), p.triangles, notes=notes[i]) for i, p in enumerate(parts)]
+    report = [{"part": p.name, "method": "factors", "rect": None, "source_size": None, "texel_density_ratio": None, "notes": notes[i]} for i, p in enumerate(parts)]
+    return Atlas(0, 0, {}, lays, factors, 1.0, report)
+
+
+def _blank_images(baked: set[str], width: int, height: int) -> dict[str, np.ndarray]:
+    """Zeroed RGBA images per baked slot with opaque alpha.
+
+    Every texel is overwritten by a chart or by the nearest-chart fill, so the start
+    value matters only as the alpha a slot keeps where no chart writes alpha.
+    """
+    images = {slot: np.zeros((height, width, 4), np.float32) for slot in baked}
     for img in images.values():
         img[..., 3] = 1.0
-    layouts: list[PartLayout | None] = [None] * len(parts)
-    scales = _chart_scales(charts, s_fixed, s_rep)
-    for ci, ch in enumerate(charts):
+    return images
+
+
+def _place_charts(
+    plan: _Plan, canvas: _Canvas, pos: list, scales: list[float], opt: AtlasOptions, mip_pad: int, asset: Asset, cache: _ImageCache
+) -> list[PartLayout]:
+    """Fill every chart's rectangle and give each part its new UVs.
+
+    The rectangle of a chart follows from its packed position, scale and gutter the
+    same way :func:`_choose_size` measured it, so what is filled is what was packed.
+    """
+    layouts: list[PartLayout | None] = [None] * len(plan.parts)
+    for ci, ch in enumerate(plan.charts):
         s = scales[ci]
         pad = chart_padding(ch, s, opt, mip_pad)
         bx, by = pos[ci]
         rw, rh = _rect_size(ch, s, pad, opt.palette_block)
-        rx, ry, rw, rh = bx * ALIGN, by * ALIGN, rw * ALIGN, rh * ALIGN
-        rect = (rx, ry, rw, rh)
+        rect = (bx * ALIGN, by * ALIGN, rw * ALIGN, rh * ALIGN)
         if ch.kind == "palette":
-            for slot, val in ch.constant.items():
-                images[slot][ry : ry + rh, rx : rx + rw] = val
-            centre = np.array([(rx + rw / 2) / W, (ry + rh / 2) / H])
-            for pi in ch.parts:
-                n = len(parts[pi].positions)
-                layouts[pi] = PartLayout("palette", np.tile(centre, (n, 1)).astype(np.float32), np.arange(n), parts[pi].triangles, rect, None, None, notes[pi])
-            continue
-        if ch.kind == "box":
-            u0, v0, u1, v1 = ch.uv_box
-            cw = max(1, math.ceil(ch.content[0] * s - 1e-6))
-            chh = max(1, math.ceil(ch.content[1] * s - 1e-6))
-            su = (u1 - u0) / cw if u1 > u0 else 1.0 / max(ch.content[0], 1.0) / max(s, 1e-6)
-            sv = (v1 - v0) / chh if v1 > v0 else 1.0 / max(ch.content[1], 1.0) / max(s, 1e-6)
-            ox, oy = rx + pad, ry + pad  # atlas texel where u0, v0 lands
-            mal = _mip_align(ch, s)
-            if mal:
-                # a copy at full density: source texel k lands on atlas texel ox + k - t0 with
-                # ox - t0 a multiple of ``mip_align``, so texels are copied (not resampled
-                # half a texel off, which blurs) and the atlas's mips average the same
-                # source texels as the source's own mips, down to level log2(mip_align)
-                tu, tv = ch.tpu[0] * s, ch.tpu[1] * s
-                t0x, t0y = math.floor(u0 * tu + 1e-6), math.floor(v0 * tv + 1e-6)
-                ox, oy = ox + (t0x - ox) % mal, oy + (t0y - oy) % mal
-                u0, v0, su, sv = t0x / tu, t0y / tv, 1.0 / tu, 1.0 / tv
-            xs = np.arange(rx, rx + rw) + 0.5
-            ys = np.arange(ry, ry + rh) + 0.5
-            gx, gy = np.meshgrid(xs, ys)
-            texel_uv = np.stack([u0 + (gx.ravel() - ox) * su, v0 + (gy.ravel() - oy) * sv], axis=1)
-            _fill_rect(images, ch, parts, texel_uv, rect, asset, cache, s)
-            for pi in ch.parts:
-                luv = layout_uv[pi]
-                new = np.stack([(ox + (luv[:, 0] - u0) / su) / W, (oy + (luv[:, 1] - v0) / sv) / H], axis=1)
-                n = len(luv)
-                layouts[pi] = PartLayout("box", new.astype(np.float32), seam.get(pi, np.arange(n)), parts[pi].triangles, rect, s, ch.source_size, notes[pi])
-            continue
-        # unwrap
-        un = ch.unwrap
-        pi = ch.parts[0]
-        cw = max(1, math.ceil(ch.content[0] * s - 1e-6))
-        chh = max(1, math.ceil(ch.content[1] * s - 1e-6))
-        ox, oy = rx + pad, ry + pad
-        # xatlas uvs (0..1 of its own atlas) -> texels in the rect
-        tex_xy = np.stack([ox + un["uv"][:, 0] * cw, oy + un["uv"][:, 1] * chh], axis=1)
-        tris = un["triangles"]
-        ix, iy, tid, bary, _ = rasterize_uv(tex_xy[tris] - np.array([rx, ry]), rw, rh)
-        src_uv = layout_uv[pi][un["vmap"]]
-        uvmap = np.zeros((rh, rw, 2))
-        mask = np.zeros((rh, rw), bool)
-        uvmap[iy, ix] = np.einsum("nk,nkc->nc", bary, src_uv[tris[tid]])
-        mask[iy, ix] = True
-        if mask.any():
-            ny, nx = _nearest_fill(mask)
-            uvmap = uvmap[ny, nx]
-        # prefilter for the density the bake really has (the chart's scale times the
-        # unwrap's own reduction), or the pattern aliases into the atlas
-        _fill_rect(images, ch, parts, uvmap.reshape(-1, 2), rect, asset, cache, s * un["base_density"])
-        new = np.stack([tex_xy[:, 0] / W, tex_xy[:, 1] / H], axis=1)
-        vmap = seam[pi][un["vmap"]] if pi in seam else un["vmap"]
-        layouts[pi] = PartLayout("unwrap", new.astype(np.float32), vmap, tris, rect, s * un["base_density"], ch.source_size, notes[pi])
+            _place_palette(plan, ch, rect, canvas, layouts)
+        elif ch.kind == "box":
+            _place_box(plan, ch, s, rect, pad, canvas, layouts, asset, cache)
+        else:
+            _place_unwrap(plan, ch, s, rect, pad, canvas, layouts, asset, cache)
+    return layouts
 
-    used = np.zeros((H, W), bool)
+
+def _place_palette(plan: _Plan, ch: _Chart, rect: tuple[int, int, int, int], canvas: _Canvas, layouts: list) -> None:
+    """Fill a palette block with its constants and point all its parts' UVs at the centre.
+
+    The centre is the texel furthest from any neighbour, so the colour stays exact
+    down to the deepest mip level the block survives.
+    """
+    rx, ry, rw, rh = rect
+    for slot, val in ch.constant.items():
+        canvas.images[slot][ry : ry + rh, rx : rx + rw] = val
+    centre = np.array([(rx + rw / 2) / canvas.width, (ry + rh / 2) / canvas.height])
+    for pi in ch.parts:
+        n = len(plan.parts[pi].positions)
+        layouts[pi] = PartLayout("palette", np.tile(centre, (n, 1)).astype(np.float32), np.arange(n), plan.parts[pi].triangles, rect, None, None, plan.notes[pi])
+
+
+def _box_origin(ch: _Chart, s: float, rect: tuple[int, int, int, int], pad: int) -> tuple[float, float, float, float, float, float]:
+    """``(ox, oy, u0, v0, su, sv)``: atlas texel of layout UV (u0, v0) and UV per atlas texel.
+
+    Resampled boxes map their UV bounds onto the rectangle inside its gutter; boxes
+    stored at a whole mip level are instead snapped onto the source's texel grid, so
+    their texels are copied rather than resampled half a texel off.
+    """
+    rx, ry, _, _ = rect
+    u0, v0, u1, v1 = ch.uv_box
+    cw = max(1, math.ceil(ch.content[0] * s - 1e-6))
+    chh = max(1, math.ceil(ch.content[1] * s - 1e-6))
+    su = (u1 - u0) / cw if u1 > u0 else 1.0 / max(ch.content[0], 1.0) / max(s, 1e-6)
+    sv = (v1 - v0) / chh if v1 > v0 else 1.0 / max(ch.content[1], 1.0) / max(s, 1e-6)
+    ox, oy = rx + pad, ry + pad  # atlas texel where u0, v0 lands
+    mal = _mip_align(ch, s)
+    if mal:
+        # a copy at full density: source texel k lands on atlas texel ox + k - t0 with
+        # ox - t0 a multiple of ``mip_align``, so texels are copied (not resampled
+        # half a texel off, which blurs) and the atlas's mips average the same
+        # source texels as the source's own mips, down to level log2(mip_align)
+        tu, tv = ch.tpu[0] * s, ch.tpu[1] * s
+        t0x, t0y = math.floor(u0 * tu + 1e-6), math.floor(v0 * tv + 1e-6)
+        ox, oy = ox + (t0x - ox) % mal, oy + (t0y - oy) % mal
+        u0, v0, su, sv = t0x / tu, t0y / tv, 1.0 / tu, 1.0 / tv
+    return ox, oy, u0, v0, su, sv
+
+
+def _place_box(
+    plan: _Plan, ch: _Chart, s: float, rect: tuple[int, int, int, int], pad: int, canvas: _Canvas, layouts: list, asset: Asset, cache: _ImageCache
+) -> None:
+    """Resample a box chart's whole rectangle, gutter included, and map its parts' UVs.
+
+    The gutter is sampled from the source with its own wrap mode, so it continues the
+    chart's content and mips do not bleed into neighbours; every part of the box
+    shares one affine UV map, which keeps seams and tangent frames exact.
+    """
+    rx, ry, rw, rh = rect
+    ox, oy, u0, v0, su, sv = _box_origin(ch, s, rect, pad)
+    xs = np.arange(rx, rx + rw) + 0.5
+    ys = np.arange(ry, ry + rh) + 0.5
+    gx, gy = np.meshgrid(xs, ys)
+    texel_uv = np.stack([u0 + (gx.ravel() - ox) * su, v0 + (gy.ravel() - oy) * sv], axis=1)
+    _fill_rect(canvas.images, ch, plan.parts, texel_uv, rect, asset, cache, s)
+    for pi in ch.parts:
+        luv = plan.layout_uv[pi]
+        new = np.stack([(ox + (luv[:, 0] - u0) / su) / canvas.width, (oy + (luv[:, 1] - v0) / sv) / canvas.height], axis=1)
+        n = len(luv)
+        layouts[pi] = PartLayout("box", new.astype(np.float32), plan.seam.get(pi, np.arange(n)), plan.parts[pi].triangles, rect, s, ch.source_size, plan.notes[pi])
+
+
+def _unwrap_source_uv(plan: _Plan, ch: _Chart, s: float, rect: tuple[int, int, int, int], pad: int) -> tuple[np.ndarray, np.ndarray]:
+    """Atlas texel of every unwrapped vertex, and the source UV each rectangle texel reads.
+
+    Rasterising the new charts gives covered texels their original (repeating) UV
+    through the triangle's barycentrics; uncovered texels take the nearest covered
+    one's UV (edge dilation), so gutters and gaps continue the chart's content.
+    """
+    un = ch.unwrap
+    pi = ch.parts[0]
+    rx, ry, rw, rh = rect
+    cw = max(1, math.ceil(ch.content[0] * s - 1e-6))
+    chh = max(1, math.ceil(ch.content[1] * s - 1e-6))
+    ox, oy = rx + pad, ry + pad
+    # xatlas uvs (0..1 of its own atlas) -> texels in the rect
+    tex_xy = np.stack([ox + un["uv"][:, 0] * cw, oy + un["uv"][:, 1] * chh], axis=1)
+    tris = un["triangles"]
+    ix, iy, tid, bary, _ = rasterize_uv(tex_xy[tris] - np.array([rx, ry]), rw, rh)
+    src_uv = plan.layout_uv[pi][un["vmap"]]
+    uvmap = np.zeros((rh, rw, 2))
+    mask = np.zeros((rh, rw), bool)
+    uvmap[iy, ix] = np.einsum("nk,nkc->nc", bary, src_uv[tris[tid]])
+    mask[iy, ix] = True
+    if mask.any():
+        ny, nx = _nearest_fill(mask)
+        uvmap = uvmap[ny, nx]
+    return tex_xy, uvmap
+
+
+def _place_unwrap(
+    plan: _Plan, ch: _Chart, s: float, rect: tuple[int, int, int, int], pad: int, canvas: _Canvas, layouts: list, asset: Asset, cache: _ImageCache
+) -> None:
+    """Bake a repeating texture into its unwrapped charts and give the part the new mesh.
+
+    The part's triangles and vertices become xatlas's (split at the new chart seams),
+    so its ``vmap`` chains xatlas's vertex map through any earlier seam split.
+    """
+    un = ch.unwrap
+    pi = ch.parts[0]
+    tex_xy, uvmap = _unwrap_source_uv(plan, ch, s, rect, pad)
+    # prefilter for the density the bake really has (the chart's scale times the
+    # unwrap's own reduction), or the pattern aliases into the atlas
+    _fill_rect(canvas.images, ch, plan.parts, uvmap.reshape(-1, 2), rect, asset, cache, s * un["base_density"])
+    new = np.stack([tex_xy[:, 0] / canvas.width, tex_xy[:, 1] / canvas.height], axis=1)
+    vmap = plan.seam[pi][un["vmap"]] if pi in plan.seam else un["vmap"]
+    layouts[pi] = PartLayout("unwrap", new.astype(np.float32), vmap, un["triangles"], rect, s * un["base_density"], ch.source_size, plan.notes[pi])
+
+
+def _fill_unused(canvas: _Canvas, charts: list[_Chart], pos: list, scales: list[float], opt: AtlasOptions, mip_pad: int) -> None:
+    """Give texels outside every rectangle the nearest chart's texel.
+
+    Unused space left black would be averaged into the charts at deep mips (dark
+    fringes); the nearest chart's own texels make those mips average a chart with
+    more of itself.
+    """
+    used = np.zeros((canvas.height, canvas.width), bool)
     for ci, ch in enumerate(charts):
         bx, by = pos[ci]
         rw, rh = _rect_size(ch, scales[ci], chart_padding(ch, scales[ci], opt, mip_pad), opt.palette_block)
         used[by * ALIGN : (by + rh) * ALIGN, bx * ALIGN : (bx + rw) * ALIGN] = True
     if not used.all():
-        # unused space takes the nearest chart's texels, so deep mips average a chart
-        # with more of itself instead of with black
         ny, nx = _nearest_fill(used)
-        for slot in images:
-            images[slot] = images[slot][ny, nx]
-    factors = dict(factors)
-    sizes = shrink_constant_maps(images, parts, factors, opt.padding)
+        for slot in canvas.images:
+            canvas.images[slot] = canvas.images[slot][ny, nx]
+
+
+def _report(parts: list[AtlasPart], layouts: list[PartLayout]) -> list[dict]:
+    """One row per part for the op's report, so a technical artist sees what each part lost."""
     report = []
     for pi, lay in enumerate(layouts):
         report.append(
@@ -927,7 +1073,42 @@ def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None =
                 "notes": lay.notes,
             }
         )
-    return Atlas(W, H, images, layouts, factors, s_fixed, report, sizes, repeat_scale=s_rep)
+    return report
+
+
+def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None = None) -> Atlas:
+    """Lay out ``parts`` in one atlas and resample their textures into it.
+
+    Steps: plan one chart per look (palette, box or unwrap), cap over-dense boxes,
+    choose the smallest size that keeps ``min_density``, fill each chart's rectangle,
+    fill unused space from the nearest chart, and shrink maps that hold constants.
+
+    Raises
+    ------
+    AtlasError
+        When even the palette blocks and padding do not fit in ``max_size``.
+    """
+    opt = opt or AtlasOptions()
+    cache = _ImageCache(asset)
+    baked, factors = plan_slots([p.material for p in parts])
+    plan = _plan_charts(asset, cache, parts, baked, opt)
+    _cap_overdense(plan.charts, opt, plan.notes)
+    if len(plan.charts) == 1 and plan.charts[0].kind == "palette":
+        # one factor-only look: the material's own factors say it exactly, no texture needed
+        return _factors_only_atlas(plan.parts, plan.notes)
+    try:
+        W, H, s_fixed, s_rep, mip_pad, pos = _choose_size(plan.charts, opt)
+    except ValueError as e:
+        raise AtlasError(str(e)) from None
+    canvas = _Canvas(W, H, _blank_images(baked, W, H))
+    scales = _chart_scales(plan.charts, s_fixed, s_rep)
+    layouts = _place_charts(plan, canvas, pos, scales, opt, mip_pad, asset, cache)
+    # unused space takes the nearest chart's texels, so deep mips average a chart
+    # with more of itself instead of with black
+    _fill_unused(canvas, plan.charts, pos, scales, opt, mip_pad)
+    factors = dict(factors)
+    sizes = shrink_constant_maps(canvas.images, plan.parts, factors, opt.padding)
+    return Atlas(W, H, canvas.images, layouts, factors, s_fixed, _report(plan.parts, layouts), sizes, repeat_scale=s_rep)
 
 
 def constant_map_factor(padding: int) -> int:
@@ -1007,8 +1188,6 @@ def _fill_rect(images, ch: _Chart, parts, texel_uv: np.ndarray, rect, asset: Ass
 
 def _unwrap(part: AtlasPart, luv: np.ndarray, tu: float, tv: float, opt: AtlasOptions) -> dict | None:
     """New charts for a wrapping source (xatlas), sized to keep its texel density."""
-    import xatlas
-
     tris = part.triangles.astype(np.int64)
     p = part.positions.astype(np.float64)
     e1 = p[tris[:, 1]] - p[tris[:, 0]]
