@@ -1,19 +1,11 @@
-"""inspect / budget / run / schema through the CLI, and the basic ops."""
+"""inspect / budget / run / schema through the CLI."""
 
 import json
 import xml.etree.ElementTree as ET
 
-import numpy as np
-import pytest
-
-from pipeline.budget.check import BudgetSpec, check
 from pipeline.cli import main
-from pipeline.errors import InputError
 from pipeline.gltf import io as gltf_io
-from pipeline.gltf.asset import Asset
-from pipeline.gltf.select import select
-from pipeline.ops import weld
-from tests.builders import box_asset, skinned_strip
+from tests.builders import box_asset
 
 
 def test_inspect_json_shape_makehuman(makehuman_path, capsys):
@@ -56,47 +48,6 @@ def test_budget_presets_makehuman(makehuman_path, tmp_path, capsys):
 def test_budget_unknown_preset(makehuman_path, capsys):
     assert main(["budget", str(makehuman_path), "--preset", "vrchat-pc-godo"]) == 2
     assert "did you mean vrchat-pc-good" in capsys.readouterr().err
-
-
-def test_budget_parts_and_fraction():
-    a = box_asset(n_boxes=3)  # 12 triangles each
-    spec = BudgetSpec(triangles=30, parts={"first": {"select": ["Box0"], "triangles": 12, "triangles_fraction": 0.3}})
-    rows = {(r["metric"], r["part"]): r for r in check(a, spec)}
-    assert rows[("triangles", None)] == {"metric": "triangles", "part": None, "limit": 30, "actual": 36, "ok": False}
-    assert rows[("triangles", "first")]["ok"] is True
-    assert rows[("triangles_fraction", "first")]["actual"] == pytest.approx(1 / 3, abs=1e-3)
-    assert rows[("triangles_fraction", "first")]["ok"] is False
-
-
-def test_selection_forms():
-    a = box_asset(n_boxes=3, material_name="skin")
-    assert [s.name for s in select(a, ["Box1"])] == ["Box1"]
-    assert [s.name for s in select(a, ["Box*"], ["Box2"])] == ["Box0", "Box1"]
-    assert [s.name for s in select(a, ["re:^Box[02]$"])] == ["Box0", "Box2"]
-    assert [s.name for s in select(a, ["material:skin1"])] == ["Box1"]
-    assert select(a, ["Nope"], allow_empty=True) == []
-    with pytest.raises(InputError, match="closest names"):
-        select(a, ["Bx1"])
-    with pytest.raises(InputError, match="invalid regular expression"):
-        select(a, ["re:("])
-
-
-def test_weld_merges_only_identical_vertices():
-    a = skinned_strip()
-    prim = a.meshes[0].primitives[0]
-    n0, t0 = prim.vertex_count, prim.triangle_count
-    tri = prim.triangles()
-    # split every triangle into its own vertices (as per-face exporters do)
-    flat = tri.reshape(-1)
-    prim.attributes = {k: v[flat] for k, v in prim.attributes.items()}
-    prim.targets = [{k: v[flat] for k, v in t.items()} for t in prim.targets]
-    prim.indices = np.arange(len(flat), dtype=np.uint32)
-    # make one copy of one vertex differ in UV: it must stay separate
-    prim.attributes["TEXCOORD_0"][0] += 0.25
-    before, after = weld.weld_primitive(prim, 1e-6, 1e-4)
-    assert before == 3 * t0
-    assert after == n0 + 1
-    assert prim.triangle_count == t0
 
 
 def test_run_recipe_remove_and_weld(tmp_path, capsys):
@@ -147,28 +98,3 @@ def test_schema_lists_ops(capsys):
     assert '"weld"' in text and '"remove"' in text and "steps" in schema["properties"]
 
 
-def test_remove_shared_mesh_instance_only():
-    a = box_asset(n_boxes=1)
-    from pipeline.gltf.asset import Node
-
-    a.nodes.append(Node(name="Copy", mesh=0, translation=(5, 0, 0)))
-    a.scenes[0]["nodes"].append(1)
-    from pipeline.ops import remove
-
-    targets = select(a, ["Copy"])
-    assert len(targets) == 1
-    remove.run(a, targets, remove.Options(op="remove"), None)
-    assert [s.node_path for s in a.submeshes()] == ["Box"]
-    assert isinstance(a, Asset)
-
-
-def test_part_budget_counts_sources_inside_merged_primitives():
-    a = box_asset(n_boxes=2)
-    prim = a.meshes[0].primitives[0]
-    prim.extras["merged_from"] = [{"name": "Head", "node_path": "Armature/Head", "first_triangle": 0, "triangles": 8}, {"name": "Hand.L", "node_path": "Hand.L", "first_triangle": 8, "triangles": 4}]
-    spec = BudgetSpec(parts={"head": {"select": ["Head"], "triangles": 10, "triangles_fraction": 0.25}})
-    rows = {r["metric"]: r for r in check(a, spec)}
-    assert rows["triangles"]["actual"] == 8 and rows["triangles"]["ok"]
-    assert rows["triangles_fraction"]["actual"] == pytest.approx(8 / 24, abs=1e-3) and not rows["triangles_fraction"]["ok"]
-    with pytest.raises(InputError, match="matches no sub-mesh"):
-        check(a, BudgetSpec(parts={"x": {"select": ["Nothing"], "triangles": 1}}))
