@@ -38,8 +38,14 @@ from the nearest input vertex in position+UV space.
 
 from __future__ import annotations
 
-import numpy as np
+import ctypes
 
+import fast_simplification
+import meshoptimizer
+import numpy as np
+from meshoptimizer._loader import lib as meshopt_lib
+
+from pipeline.anim.skinning import posed_positions
 from pipeline.gltf.asset import Primitive
 
 SKIN_SETS = (("JOINTS_0", "WEIGHTS_0"), ("JOINTS_1", "WEIGHTS_1"))
@@ -212,8 +218,6 @@ def _target_count(n_tris: int, target_triangles: int | None, ratio: float | None
 
 # ----------------------------------------------------------------------------- backends
 def _fast(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool, lock_mask: np.ndarray | None, agg: float, guide: np.ndarray | None = None):
-    import fast_simplification
-
     pos = prim.positions
     wpos, welded = weld_by_position(pos)
     m = len(wpos)
@@ -416,17 +420,13 @@ def _meshopt_simplify_with_attributes():
     the ``size_t`` counts as 32-bit ints and the float as an error: it crashes.  A
     prototype of our own over the same library symbol avoids patching the wrapper.
     """
-    import ctypes
-
-    from meshoptimizer._loader import lib
-
     c = ctypes
     proto = c.CFUNCTYPE(
         c.c_size_t, c.POINTER(c.c_uint), c.POINTER(c.c_uint), c.c_size_t, c.POINTER(c.c_float), c.c_size_t, c.c_size_t,
         c.POINTER(c.c_float), c.c_size_t, c.POINTER(c.c_float), c.c_size_t, c.POINTER(c.c_ubyte), c.c_size_t, c.c_float,
         c.c_uint, c.POINTER(c.c_float),
     )
-    return proto(("meshopt_simplifyWithAttributes", lib))
+    return proto(("meshopt_simplifyWithAttributes", meshopt_lib))
 
 
 def _meshopt(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool, lock_mask: np.ndarray | None, deform: np.ndarray | None):
@@ -437,10 +437,6 @@ def _meshopt(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool,
     equal positions and collapses along them on both sides together (no cracks).
     Positions never move: the output is a subset of the input vertices.
     """
-    import ctypes
-
-    import meshoptimizer
-
     pos = prim.positions.astype(np.float64)
     n = len(pos)
     _wpos, welded = weld_by_position(pos)
@@ -533,8 +529,40 @@ def decimate_primitive(
         The new primitive and ``{"triangles_before", "triangles_after", "vertices_before",
         "vertices_after", "ratio", "hausdorff_mean_rel", "hausdorff_max_rel", "backend"}``.
     """
-    from pipeline.mesh.geom_error import hausdorff
+    tris, n_tris = _check_request(prim, backend, target_triangles, ratio, max_error)
+    if max_error is not None:
+        kw = dict(backend=backend, lock_borders=lock_borders, lock_seams=lock_seams, lock_materials=lock_materials,
+                  aggressiveness=aggressiveness, locked_positions=locked_positions, error_samples=error_samples, seed=seed,
+                  guide_positions=guide_positions)
+        return _decimate_to_error(prim, n_tris, max_error, kw)
 
+    target = _target_count(n_tris, target_triangles, ratio)
+    if target >= n_tris:
+        out = prim.copy()
+        return out, _info(prim, out, backend, 0.0, 0.0, 1.0)
+
+    lock_mask = _lock_mask(prim, lock_seams, lock_materials, locked_positions)
+    if backend == "fast":
+        src, positions, out_tris, overrides, interp = _run_fast(prim, tris, target, lock_borders, lock_mask, aggressiveness, guide_positions)
+    elif backend == "meshopt":
+        src, positions, out_tris, overrides, interp = _run_meshopt(prim, tris, target, lock_borders, lock_mask, guide_positions)
+    else:
+        src, positions, out_tris, overrides, interp = _run_meshlab(prim, tris, target, lock_borders, lock_mask, aggressiveness)
+    out = _rebuild(prim, src, positions, out_tris, overrides, interp)
+    from pipeline.mesh.geom_error import hausdorff  # scipy.spatial: kept out of the ops' import time
+
+    err = hausdorff(prim.positions, tris, out.positions, out_tris, samples=error_samples, seed=seed)
+    return out, _info(prim, out, backend, err["mean_rel"], err["max_rel"], len(out_tris) / n_tris)
+
+
+# ----------------------------------------------------------------------------- request steps
+def _check_request(prim: Primitive, backend: str, target_triangles: int | None, ratio: float | None, max_error: float | None) -> tuple[np.ndarray, int]:
+    """The primitive's triangles (int64) and count, once the request is known to be valid.
+
+    Rejecting a bad request before any work keeps the error about the request rather
+    than about whatever the simplifier would make of it; the checks run in a fixed
+    order so the same bad request always gets the same message.
+    """
     if prim.mode != 4:
         raise DecimationError(f"only triangle primitives (mode 4) can be decimated, got mode {prim.mode}")
     if backend not in ("fast", "meshlab", "meshopt"):
@@ -546,80 +574,108 @@ def decimate_primitive(
         raise DecimationError("give exactly one of target_triangles, ratio or max_error")
     if n_tris == 0:
         raise DecimationError("primitive has no triangles")
+    return tris, n_tris
 
-    if max_error is not None:
-        if max_error <= 0:
-            raise DecimationError(f"max_error must be > 0, got {max_error}")
-        kw = dict(backend=backend, lock_borders=lock_borders, lock_seams=lock_seams, lock_materials=lock_materials,
-                  aggressiveness=aggressiveness, locked_positions=locked_positions, error_samples=error_samples, seed=seed,
-                  guide_positions=guide_positions)
-        best = (prim.copy(), _info(prim, prim, backend, 0.0, 0.0, 1.0))
-        lo, hi = 0.0, 1.0  # lo fails (or untested), hi passes
-        for _ in range(8):
-            mid = 0.5 * (lo + hi)
-            if mid * n_tris < 4:
-                lo = mid
-                continue
-            cand, info = decimate_primitive(prim, ratio=mid, **kw)
-            if info["hausdorff_max_rel"] <= max_error:
-                hi, best = mid, (cand, info)
-            else:
-                lo = mid
-        best[1]["max_error"] = float(max_error)
-        return best
 
-    target = _target_count(n_tris, target_triangles, ratio)
-    if target >= n_tris:
-        out = prim.copy()
-        return out, _info(prim, out, backend, 0.0, 0.0, 1.0)
+def _decimate_to_error(prim: Primitive, n_tris: int, max_error: float, kw: dict) -> tuple[Primitive, dict]:
+    """The smallest ratio (of 8 bisection steps) whose Hausdorff error stays within ``max_error``.
 
-    lock_mask = None
-    if lock_seams or (lock_materials and locked_positions is not None and len(locked_positions)):
-        wpos, welded = weld_by_position(prim.positions)
-        lock_mask = np.zeros(len(wpos), dtype=bool)
-        if lock_seams:
-            lock_mask |= seam_vertices(prim, welded, len(wpos))
-        if lock_materials and locked_positions is not None and len(locked_positions):
-            lp = np.unique(np.asarray(locked_positions, dtype=np.float64), axis=0)
-            allp = np.concatenate([wpos, lp])
-            _, inv = np.unique(allp, axis=0, return_inverse=True)
-            inv = inv.reshape(-1)
-            lock_mask |= np.isin(inv[: len(wpos)], inv[len(wpos):])
+    The simplifiers stop at a triangle count, not at an error, so the error target is
+    met by bisecting the ratio; ratios leaving fewer than 4 triangles are not tried,
+    and the input itself (ratio 1) is the answer when nothing smaller passes.
+    """
+    if max_error <= 0:
+        raise DecimationError(f"max_error must be > 0, got {max_error}")
+    best = (prim.copy(), _info(prim, prim, kw["backend"], 0.0, 0.0, 1.0))
+    lo, hi = 0.0, 1.0  # lo fails (or untested), hi passes
+    for _ in range(8):
+        mid = 0.5 * (lo + hi)
+        if mid * n_tris < 4:
+            lo = mid
+            continue
+        cand, info = decimate_primitive(prim, ratio=mid, **kw)
+        if info["hausdorff_max_rel"] <= max_error:
+            hi, best = mid, (cand, info)
+        else:
+            lo = mid
+    best[1]["max_error"] = float(max_error)
+    return best
 
-    if backend == "fast":
-        guide = guide_positions
-        if guide is None and prim.targets:
-            guide = prim.positions.astype(np.float64) + sum(t["POSITION"].astype(np.float64) for t in prim.targets if "POSITION" in t)
-        if guide is not None and np.shape(guide) != prim.positions.shape:
-            raise DecimationError(f"guide_positions has shape {np.shape(guide)}, expected {prim.positions.shape}")
-        src, positions, out_tris = _fast(prim, tris, target, lock_borders, lock_mask, aggressiveness, guide)
-        overrides = None
-        moved = np.linalg.norm(positions - prim.positions[src], axis=1) > 0
-        interp = None
-        if moved.any():
-            from pipeline.mesh.geom_error import closest_on_surface
 
-            ti, bary = closest_on_surface(positions[moved], prim.positions, tris)
-            interp = (moved, tris[ti], bary)
-    elif backend == "meshopt":
-        deform = None
-        if guide_positions is not None:
-            if np.shape(guide_positions) != prim.positions.shape:
-                raise DecimationError(f"guide_positions has shape {np.shape(guide_positions)}, expected {prim.positions.shape}")
-            deform = np.asarray(guide_positions, dtype=np.float64) - prim.positions.astype(np.float64)
-        elif prim.targets:
-            deform = np.concatenate([t["POSITION"].astype(np.float64) for t in prim.targets if "POSITION" in t] or [np.zeros((prim.vertex_count, 0))], axis=1)
-        src, positions, out_tris = _meshopt(prim, tris, target, lock_borders, lock_mask, deform)
-        overrides, interp = None, None
-    else:
-        src, positions, out_tris, overrides = _meshlab(prim, tris, target, lock_borders, lock_mask, aggressiveness)
-        from pipeline.mesh.geom_error import closest_on_surface
+def _lock_mask(prim: Primitive, lock_seams: bool, lock_materials: bool, locked_positions: np.ndarray | None) -> np.ndarray | None:
+    """Welded vertices to keep fixed (UV seams, positions shared with other materials), or ``None``.
 
-        ti, bary = closest_on_surface(positions, prim.positions, tris)
-        interp = (np.ones(len(positions), dtype=bool), tris[ti], bary)
-    out = _rebuild(prim, src, positions, out_tris, overrides, interp)
-    err = hausdorff(prim.positions, tris, out.positions, out_tris, samples=error_samples, seed=seed)
-    return out, _info(prim, out, backend, err["mean_rel"], err["max_rel"], len(out_tris) / n_tris)
+    Locks are per welded position so that every split of a locked vertex stays put
+    together; ``None`` when nothing is locked lets the backends skip their lock
+    machinery (dummy border triangles, lock arrays) entirely.
+    """
+    if not (lock_seams or (lock_materials and locked_positions is not None and len(locked_positions))):
+        return None
+    wpos, welded = weld_by_position(prim.positions)
+    lock_mask = np.zeros(len(wpos), dtype=bool)
+    if lock_seams:
+        lock_mask |= seam_vertices(prim, welded, len(wpos))
+    if lock_materials and locked_positions is not None and len(locked_positions):
+        lp = np.unique(np.asarray(locked_positions, dtype=np.float64), axis=0)
+        allp = np.concatenate([wpos, lp])
+        _, inv = np.unique(allp, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        lock_mask |= np.isin(inv[: len(wpos)], inv[len(wpos):])
+    return lock_mask
+
+
+def _run_fast(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool, lock_mask: np.ndarray | None, agg: float, guide_positions: np.ndarray | None):
+    """fast-simplification on a deformation guide, with moved vertices' attributes re-sampled.
+
+    Without an explicit guide, morph deltas at weight 1 steer the collapses so morphing
+    regions keep their vertices; optimal placement moves vertices off the input
+    vertices, so their continuous attributes are re-sampled where they now lie.
+    """
+    guide = guide_positions
+    if guide is None and prim.targets:
+        guide = prim.positions.astype(np.float64) + sum(t["POSITION"].astype(np.float64) for t in prim.targets if "POSITION" in t)
+    if guide is not None and np.shape(guide) != prim.positions.shape:
+        raise DecimationError(f"guide_positions has shape {np.shape(guide)}, expected {prim.positions.shape}")
+    src, positions, out_tris = _fast(prim, tris, target, lock_borders, lock_mask, agg, guide)
+    moved = np.linalg.norm(positions - prim.positions[src], axis=1) > 0
+    interp = None
+    if moved.any():
+        from pipeline.mesh.geom_error import closest_on_surface  # scipy.spatial: kept out of the ops' import time
+
+        ti, bary = closest_on_surface(positions[moved], prim.positions, tris)
+        interp = (moved, tris[ti], bary)
+    return src, positions, out_tris, None, interp
+
+
+def _run_meshopt(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool, lock_mask: np.ndarray | None, guide_positions: np.ndarray | None):
+    """meshoptimizer with the deformation (guide minus rest, else morph deltas) as attributes.
+
+    meshopt keeps input vertices unmoved, so nothing needs re-sampling; the
+    deformation enters as vertex attributes since it cannot simplify on a guide shape.
+    """
+    deform = None
+    if guide_positions is not None:
+        if np.shape(guide_positions) != prim.positions.shape:
+            raise DecimationError(f"guide_positions has shape {np.shape(guide_positions)}, expected {prim.positions.shape}")
+        deform = np.asarray(guide_positions, dtype=np.float64) - prim.positions.astype(np.float64)
+    elif prim.targets:
+        deform = np.concatenate([t["POSITION"].astype(np.float64) for t in prim.targets if "POSITION" in t] or [np.zeros((prim.vertex_count, 0))], axis=1)
+    src, positions, out_tris = _meshopt(prim, tris, target, lock_borders, lock_mask, deform)
+    return src, positions, out_tris, None, None
+
+
+def _run_meshlab(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool, lock_mask: np.ndarray | None, agg: float):
+    """pymeshlab's quadric collapse, with every output vertex's attributes re-sampled.
+
+    Its output vertices are new (only matched to the nearest input vertex), so all of
+    them take their continuous attributes from where they lie on the input surface.
+    """
+    src, positions, out_tris, overrides = _meshlab(prim, tris, target, lock_borders, lock_mask, agg)
+    from pipeline.mesh.geom_error import closest_on_surface  # scipy.spatial: kept out of the ops' import time
+
+    ti, bary = closest_on_surface(positions, prim.positions, tris)
+    interp = (np.ones(len(positions), dtype=bool), tris[ti], bary)
+    return src, positions, out_tris, overrides, interp
 
 
 def _info(before: Primitive, after: Primitive, backend: str, mean_rel: float, max_rel: float, ratio: float) -> dict:
@@ -670,8 +726,6 @@ def deformation_guide(asset, sm, angle_deg: float = 35.0) -> np.ndarray | None:
     only shape it has).  Pass the result as ``guide_positions`` to
     :func:`decimate_primitive`.
     """
-    from pipeline.anim.skinning import posed_positions
-
     prim = asset.primitive(sm)
     node = asset.nodes[sm.node]
     skinned = node.skin is not None and "JOINTS_0" in prim.attributes and "WEIGHTS_0" in prim.attributes
