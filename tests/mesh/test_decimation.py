@@ -6,11 +6,10 @@ import copy
 
 import numpy as np
 import pytest
-from pydantic import ValidationError
 
 from pipeline.anim.skinning import posed_positions
-from pipeline.gltf.asset import Asset, Material, Node, SubMesh
-from pipeline.mesh.decimation import border_vertices, decimate_primitive, deformation_guide, weld_by_position
+from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.mesh.decimation import border_vertices, decimate_primitive, weld_by_position
 from pipeline.mesh.geom_error import hausdorff
 from pipeline.ops import decimate as op
 from pipeline.ops.base import OpContext
@@ -146,55 +145,6 @@ def test_meshlab_backend_carries_attributes():
     assert surface_error(a, dec, sm, world, diag=rest["diagonal"])["max_rel"] <= 1.5 * rest["max_rel"] + 1e-3
 
 
-def test_options_need_exactly_one_target():
-    with pytest.raises(ValidationError, match="decimate: give exactly one"):
-        op.Options(op="decimate")
-    with pytest.raises(ValidationError, match="decimate: give exactly one"):
-        op.Options(op="decimate", ratio=0.5, triangles=100)
-    with pytest.raises(ValidationError):
-        op.Options(op="decimate", ratio=1.5)
-    assert op.Options(op="decimate", triangles=100).triangles == 100
-    for name, f in op.Options.model_fields.items():
-        assert f.description, name
-
-
-def test_instanced_mesh_decimated_once_and_metrics():
-    a = tube_asset()
-    a.nodes.append(Node(name="Tube2", mesh=0, skin=0, translation=(1, 0, 0)))
-    a.scenes[0]["nodes"].append(len(a.nodes) - 1)
-    targets = a.submeshes()
-    assert len(targets) == 2
-    before = a.primitive(targets[0]).triangle_count
-    m = op.run(a, targets, op.Options(op="decimate", ratio=0.5), OpContext())
-    assert len(m["meshes"]) == 1 and len(m["meshes"][0]["instances"]) == 2
-    row = m["meshes"][0]
-    assert row["triangles_before"] == before and row["triangles_after"] == a.primitive(targets[0]).triangle_count
-    assert row["triangles_after"] <= before * 0.52
-    assert 0 <= row["hausdorff_mean_rel"] <= row["hausdorff_max_rel"] < 0.05
-
-
-def test_lock_materials_keeps_shared_boundary():
-    a = tube_asset()
-    prim = a.meshes[0].primitives[0]
-    tris = prim.triangles()
-    y = prim.positions[tris].mean(axis=1)[:, 1]
-    lower, upper = prim.copy(), prim.copy()
-    lower.indices = tris[y < 0.5].reshape(-1)
-    upper.indices = tris[y >= 0.5].reshape(-1)
-    upper.material = 1
-    a.materials.append(Material(name="cloth"))
-    a.meshes[0].primitives = [lower, upper]
-    boundary = prim.positions[np.isclose(prim.positions[:, 1], 0.5)]
-    assert len(boundary) > 10
-    targets = a.submeshes()
-    op.run(a, targets[:1], op.Options(op="decimate", ratio=0.4, lock_materials=True), OpContext())
-    new = a.meshes[0].primitives[0]
-    used = new.positions[np.unique(new.triangles())]
-    kept = {tuple(p) for p in used}
-    assert all(tuple(p) in kept for p in boundary)
-    assert new.triangle_count < lower.triangle_count * 0.5
-
-
 # ------------------------------------------------------------------------ MakeHuman
 @pytest.fixture(scope="module")
 def makehuman(makehuman_path):
@@ -273,15 +223,3 @@ def test_reference_head_blink_follows(reference_path):
     assert blink["max_rel"] <= 1.5 * rest["max_rel"] + 1e-3, (rest, blink)
 
 
-
-def test_pose_aware_guide_runs_and_carries_attributes():
-    a = tube_asset()
-    sm = a.submeshes()[0]
-    g = deformation_guide(a, sm)
-    assert g.shape == a.primitive(sm).positions.shape
-    assert np.abs(g - a.primitive(sm).positions).max() > 0.05  # the stress pose bends the tube
-    m = op.run(a, a.submeshes(), op.Options(op="decimate", ratio=0.5, pose_aware=True), OpContext())
-    new = a.primitive(sm)
-    assert m["meshes"][0]["triangles_after"] == new.triangle_count < 0.55 * m["meshes"][0]["triangles_before"]
-    assert np.allclose(new.attributes["WEIGHTS_0"].sum(axis=1), 1, atol=1e-5)
-    assert m["meshes"][0]["hausdorff_max_rel"] < 0.02

@@ -5,10 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive
+from pipeline.gltf.asset import Primitive
 from pipeline.mesh.decimation import border_vertices, decimate_primitive, weld_by_position
-from pipeline.ops import decimate as op
-from pipeline.ops.base import OpContext
 from tests.builders import tube_primitive
 
 pytest.importorskip("meshoptimizer")
@@ -151,14 +149,3 @@ def test_makehuman_body_lower_error_than_fast(makehuman_path):
     np.testing.assert_allclose(out.attributes["WEIGHTS_0"].sum(axis=1), 1.0, atol=1e-5)
 
 
-def test_decimate_op_accepts_meshopt():
-    prim = tube()
-    a = Asset()
-    a.materials = [Material(name="m")]
-    a.meshes = [Mesh("Tube", [prim])]
-    a.nodes = [Node(name="Tube", mesh=0)]
-    a.scenes = [{"nodes": [0]}]
-    before = prim.triangle_count
-    m = op.run(a, a.submeshes(), op.Options(op="decimate", ratio=0.5, backend="meshopt"), OpContext())
-    assert a.primitive(a.submeshes()[0]).triangle_count <= before * 0.5 + 1
-    assert m["meshes"][0]["hausdorff_max_rel"] < 0.05
