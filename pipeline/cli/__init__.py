@@ -3,19 +3,25 @@
 Each command lives in a module listed in ``COMMAND_MODULES`` that defines
 ``register(subparsers)``; the parser it adds sets ``func=callable(args) -> int``.
 Exit codes (the contract in DESIGN.md): 0 ok, 1 a budget gate or image diff failed,
-2 bad input, always as one line naming the file and the place.
+2 bad input, always as one line naming the file and the place (130 when interrupted,
+141 when stdout was closed early).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from pipeline.errors import InputError
 
+# one module per command (the order of --help); each defines register(subparsers)
 COMMAND_MODULES = [
-    "pipeline.cli.commands",
+    "pipeline.cli.inspect",
+    "pipeline.cli.run",
+    "pipeline.cli.budget",
+    "pipeline.cli.schema",
     "pipeline.cli.render",
     "pipeline.cli.animate",
     "pipeline.cli.make_reference",
@@ -30,10 +36,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-class _Parser(argparse.ArgumentParser):
-    pass
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
@@ -41,14 +43,17 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as e:  # argparse: bad arguments are exit 2 already
         return int(e.code or 0)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not as a traceback at interpreter exit
+        return code
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    except BrokenPipeError:
+        # stdout closed early (`avatar-pipeline schema | head`): stop quietly with 128 + SIGPIPE
+        # like other command-line tools; stdout goes to devnull so the final flush cannot raise
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
