@@ -22,13 +22,18 @@ result per part.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 from pydantic import Field, model_validator
 
+from pipeline.budget.check import PRESETS
 from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.gltf.select import names_match
+from pipeline.gltf.stats import totals
+from pipeline.mesh.decimation import DecimationError, decimate_primitive
+from pipeline.ops import guarded_decimate as gd
 from pipeline.ops.base import OpContext, OpError, StepOptions
 
 NAME = "fit_budget"
@@ -65,8 +70,6 @@ class Options(StepOptions):
 def budget_from(options: Options) -> int:
     if options.triangles is not None:
         return int(options.triangles)
-    from pipeline.budget.check import PRESETS
-
     p = PRESETS.get(options.preset or "")
     if p is None or "triangles" not in p:
         raise OpError(f"fit_budget: preset {options.preset!r} has no triangle limit (known: {', '.join(k for k, v in PRESETS.items() if 'triangles' in v)})")
@@ -109,8 +112,6 @@ def _is_guarded(sm: SubMesh, options: Options) -> bool:
 
 def _reduce_guarded(asset: Asset, sm: SubMesh, target: int, options: Options, ctx: OpContext) -> tuple[int, dict]:
     """Reduce under the silhouette guard, never below ``target``; returns (triangles, metrics)."""
-    from pipeline.ops import guarded_decimate as gd
-
     prim = asset.primitive(sm)
     n = prim.triangle_count
     opts = gd.Options(op="guarded_decimate", select=[sm.name], min_ratio=max(target / n, 1e-3), backend=options.backend)
@@ -118,13 +119,13 @@ def _reduce_guarded(asset: Asset, sm: SubMesh, target: int, options: Options, ct
     return asset.primitive(sm).triangle_count, metrics
 
 
-def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    from pipeline.gltf.stats import totals
-    from pipeline.mesh.decimation import DecimationError, decimate_primitive
+def _unique_parts(asset: Asset, targets: list[SubMesh]) -> tuple[list[SubMesh], dict[tuple[int, int], int]]:
+    """One sub-mesh per selected (mesh, primitive), and how many nodes instance each.
 
-    budget = budget_from(options)
-    goal = int(np.floor(budget * (1.0 - options.margin)))
-    # one entry per (mesh, primitive); instances multiply its cost
+    A mesh drawn by several nodes is decimated once but costs its triangles once per
+    instance, so the budget counts instances while the work is done per primitive;
+    non-triangle and empty primitives have nothing to reduce.
+    """
     uniq: dict[tuple[int, int], SubMesh] = {}
     instances: dict[tuple[int, int], int] = {}
     for sm in targets:
@@ -135,83 +136,137 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         if key in uniq:
             instances[key] = instances.get(key, 0) + 1
     parts = [sm for sm in uniq.values() if asset.primitive(sm).mode == 4 and asset.primitive(sm).triangle_count > 0]
-    whole = totals(asset)["triangles"]
-    selected = sum(asset.primitive(sm).triangle_count * instances[(sm.mesh, sm.primitive)] for sm in parts)
-    fixed = whole - selected
-    result = {"budget": budget, "goal": goal, "triangles_before": whole, "fixed_triangles": fixed, "allocation": []}
-    if whole <= goal:
-        result.update(triangles_after=whole, changed=False, note="already within budget")
-        return result
-    if fixed >= goal:
-        raise OpError(f"fit_budget: the parts outside the selection alone have {fixed:,} triangles, over the budget goal {goal:,}; select more parts")
+    return parts, instances
 
-    ctx.report_progress(0.05, "coverage")
+
+def _coverage_pixels(asset: Asset, parts: list[SubMesh], options: Options) -> dict[str, int]:
+    """Visible pixels per part summed over the validation views (0 everywhere without them).
+
+    Depth-tested coverage, not projected area, so parts hidden behind others (teeth
+    behind lips, a body under clothes) count as little as a viewer sees of them.
+    """
     cov_px = {sm.name: 0 for sm in parts}
     if options.exponent > 0 and options.views:
-        from pipeline.render.coverage import coverage
+        from pipeline.render.coverage import coverage  # pyrender/OpenGL: only when rendering
 
         cov = coverage(asset, options.views, options.coverage_size, subs=parts)
         for per_view in cov.values():
             for name, px in per_view.items():
                 cov_px[name] += px
+    return cov_px
+
+
+def _salience(asset: Asset, parts: list[SubMesh], instances: dict, cov_px: dict[str, int], options: Options) -> tuple[np.ndarray, ...]:
+    """``(n, importance, pixels, salience)`` per part, salience normalised to a maximum of 1.
+
+    Pixels per triangle says where triangles show: a part with many triangles per
+    visible pixel loses least by reduction; ``+ 1`` keeps unseen parts above zero so
+    the allocation still orders them by importance.
+    """
     n = np.array([asset.primitive(sm).triangle_count * instances[(sm.mesh, sm.primitive)] for sm in parts], dtype=np.float64)
     imp = np.array([_importance(sm, options) for sm in parts])
     px = np.array([cov_px[sm.name] for sm in parts], dtype=np.float64)
     density = (px + 1.0) / n
     sal = imp * density ** options.exponent
     sal = sal / sal.max()
-    guarded = np.array([_is_guarded(sm, options) for sm in parts])
+    return n, imp, px, sal
 
-    ratios = allocate(n, sal, goal - fixed, options.min_ratio)
-    rows = []
-    current = n.copy()
+
+@dataclass
+class _Progress:
+    """Triangles per part as the rounds go, and what each reduction reported.
+
+    ``current`` counts instances, like ``n``; ``errors`` keeps each part's worst
+    Hausdorff error over the rounds, since a later round starts from the earlier result.
+    """
+
+    current: np.ndarray
+    errors: dict[str, dict] = field(default_factory=dict)
+    guard_metrics: dict[str, dict] = field(default_factory=dict)
+
+
+def _reduce_guarded_parts(
+    asset: Asset, parts: list[SubMesh], instances: dict, guarded: np.ndarray, ratios: np.ndarray, n: np.ndarray, options: Options, ctx: OpContext, prog: _Progress
+) -> np.ndarray:
+    """Reduce the guarded parts first; returns the mask of parts still to reduce.
+
+    The silhouette guard may keep more than asked, so guarded parts go first and the
+    others are re-planned with what the guard really kept.
+    """
     done = np.zeros(len(parts), dtype=bool)
-    guard_metrics: dict[str, dict] = {}
-    # round 1: guarded parts first (they may keep more than asked), then re-plan the rest
     for i in np.flatnonzero(guarded):
         sm = parts[i]
         if ratios[i] < 1.0:
             got, gm = _reduce_guarded(asset, sm, int(ratios[i] * n[i] / instances[(sm.mesh, sm.primitive)]), options, ctx)
-            current[i] = got * instances[(sm.mesh, sm.primitive)]
-            guard_metrics[sm.name] = gm
+            prog.current[i] = got * instances[(sm.mesh, sm.primitive)]
+            prog.guard_metrics[sm.name] = gm
         done[i] = True
-    rest = ~done
-    if rest.any():
-        avail = goal - fixed - current[done].sum()
-        ratios[rest] = allocate(n[rest], sal[rest], avail, options.min_ratio)
-    errors: dict[str, dict] = {}
+    return ~done
+
+
+def _decimate_part(asset: Asset, sm: SubMesh, want: int, options: Options, ctx: OpContext) -> tuple[int, dict]:
+    """Decimate one part in place to ``want`` triangles; returns (triangles, kernel info).
+
+    A kernel refusal becomes an :class:`OpError` naming the part, so the recipe
+    reports which part of the budget could not be met.
+    """
+    try:
+        new, info = decimate_primitive(
+            asset.primitive(sm), target_triangles=want, backend=options.backend, lock_borders=options.lock_borders, lock_seams=options.lock_seams, seed=ctx.seed
+        )
+    except DecimationError as e:
+        raise OpError(f"fit_budget: {sm.name}: {e}") from None
+    asset.meshes[sm.mesh].primitives[sm.primitive] = new
+    return new.triangle_count, info
+
+
+def _worst_error(prev: dict | None, info: dict) -> dict:
+    """A part's Hausdorff errors, the worst of this round and the earlier ones."""
+    return {
+        "hausdorff_mean_rel": info["hausdorff_mean_rel"] if prev is None else max(prev["hausdorff_mean_rel"], info["hausdorff_mean_rel"]),
+        "hausdorff_max_rel": info["hausdorff_max_rel"] if prev is None else max(prev["hausdorff_max_rel"], info["hausdorff_max_rel"]),
+    }
+
+
+def _decimate_rounds(
+    asset: Asset, parts: list[SubMesh], instances: dict, rest: np.ndarray, ratios: np.ndarray, n: np.ndarray,
+    budget: tuple[int, int], options: Options, ctx: OpContext, prog: _Progress,
+) -> np.ndarray:
+    """Up to 3 rounds of decimating the unguarded parts; returns the final kept ratios.
+
+    Simplifiers overshoot their targets, so after each round the excess over the goal
+    is taken back from the parts still above their floor, in proportion to their slack;
+    a round stops early once the goal is met or nothing has slack left.
+    """
+    fixed, goal = budget
     for rnd in range(3):
         for k, i in enumerate(np.flatnonzero(rest)):
             sm = parts[i]
             inst = instances[(sm.mesh, sm.primitive)]
             want = max(4, int(np.floor(ratios[i] * n[i] / inst)))
-            prim = asset.primitive(sm)
-            if want >= prim.triangle_count:
+            if want >= asset.primitive(sm).triangle_count:
                 continue
             ctx.report_progress(0.1 + 0.8 * (rnd * rest.sum() + k) / (3 * max(rest.sum(), 1)), sm.name)
-            try:
-                new, info = decimate_primitive(
-                    prim, target_triangles=want, backend=options.backend, lock_borders=options.lock_borders, lock_seams=options.lock_seams, seed=ctx.seed
-                )
-            except DecimationError as e:
-                raise OpError(f"fit_budget: {sm.name}: {e}") from None
-            asset.meshes[sm.mesh].primitives[sm.primitive] = new
-            current[i] = new.triangle_count * inst
-            prev = errors.get(sm.name)
-            errors[sm.name] = {
-                "hausdorff_mean_rel": info["hausdorff_mean_rel"] if prev is None else max(prev["hausdorff_mean_rel"], info["hausdorff_mean_rel"]),
-                "hausdorff_max_rel": info["hausdorff_max_rel"] if prev is None else max(prev["hausdorff_max_rel"], info["hausdorff_max_rel"]),
-            }
-        over = fixed + current.sum() - goal
+            got, info = _decimate_part(asset, sm, want, options, ctx)
+            prog.current[i] = got * inst
+            prog.errors[sm.name] = _worst_error(prog.errors.get(sm.name), info)
+        over = fixed + prog.current.sum() - goal
         if over <= 0:
             break
         # simplifier overshoot: take it back from the parts still above their floor
         floor = n * options.min_ratio + 4
-        slack = np.where(rest & (current > floor), current - floor, 0.0)
+        slack = np.where(rest & (prog.current > floor), prog.current - floor, 0.0)
         if slack.sum() <= 0:
             break
         take = over * slack / slack.sum()
-        ratios = np.where(slack > 0, (current - take) / n, ratios)
+        ratios = np.where(slack > 0, (prog.current - take) / n, ratios)
+    return ratios
+
+
+def _allocation_rows(parts: list[SubMesh], imp, px, sal, n, ratios, guarded, prog: _Progress) -> list[dict]:
+    """The report's allocation table: why each part got its target and what it kept."""
+    current = prog.current
+    rows = []
     for i, sm in enumerate(parts):
         row = {
             "name": sm.name,
@@ -224,13 +279,50 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
             "ratio": round(float(current[i] / n[i]), 4),
             "method": "guarded_decimate" if guarded[i] else ("decimate" if current[i] < n[i] else "kept"),
         }
-        row.update(errors.get(sm.name, {}))
-        if sm.name in guard_metrics:
-            row["guard"] = guard_metrics[sm.name]
+        row.update(prog.errors.get(sm.name, {}))
+        if sm.name in prog.guard_metrics:
+            row["guard"] = prog.guard_metrics[sm.name]
         rows.append(row)
+    return rows
+
+
+def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
+    """Fit the avatar to the budget: measure, allocate, reduce guarded parts, then the rest.
+
+    The budget covers the whole avatar, so the unselected parts' triangles are fixed
+    and only what is left is allocated over the selected parts.
+    """
+    budget = budget_from(options)
+    goal = int(np.floor(budget * (1.0 - options.margin)))
+    # one entry per (mesh, primitive); instances multiply its cost
+    parts, instances = _unique_parts(asset, targets)
+    whole = totals(asset)["triangles"]
+    selected = sum(asset.primitive(sm).triangle_count * instances[(sm.mesh, sm.primitive)] for sm in parts)
+    fixed = whole - selected
+    result = {"budget": budget, "goal": goal, "triangles_before": whole, "fixed_triangles": fixed, "allocation": []}
+    if whole <= goal:
+        result.update(triangles_after=whole, changed=False, note="already within budget")
+        return result
+    if fixed >= goal:
+        raise OpError(f"fit_budget: the parts outside the selection alone have {fixed:,} triangles, over the budget goal {goal:,}; select more parts")
+
+    ctx.report_progress(0.05, "coverage")
+    cov_px = _coverage_pixels(asset, parts, options)
+    n, imp, px, sal = _salience(asset, parts, instances, cov_px, options)
+    guarded = np.array([_is_guarded(sm, options) for sm in parts])
+
+    ratios = allocate(n, sal, goal - fixed, options.min_ratio)
+    prog = _Progress(n.copy())
+    # round 1: guarded parts first (they may keep more than asked), then re-plan the rest
+    rest = _reduce_guarded_parts(asset, parts, instances, guarded, ratios, n, options, ctx, prog)
+    if rest.any():
+        avail = goal - fixed - prog.current[~rest].sum()
+        ratios[rest] = allocate(n[rest], sal[rest], avail, options.min_ratio)
+    ratios = _decimate_rounds(asset, parts, instances, rest, ratios, n, (fixed, goal), options, ctx, prog)
+    rows = _allocation_rows(parts, imp, px, sal, n, ratios, guarded, prog)
     after = totals(asset)["triangles"]
     result.update(triangles_after=after, changed=True, within_budget=bool(after <= budget), allocation=rows, coverage_views=list(options.views))
-    images = [img for gm in guard_metrics.values() for img in gm.get("images", [])]
+    images = [img for gm in prog.guard_metrics.values() for img in gm.get("images", [])]
     if images:
         result["images"] = images
     return result
