@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -118,6 +119,13 @@ def test_docstring_example(tmp_path, monkeypatch):
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # the example's mkdtemp() lands here
     result = doctest.testmod(pipeline, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 10 and result.failed == 0
+
+
+def test_readme_example_is_the_docstring_example():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = readme.split("### Python API", 1)[1].split("```pycon\n", 1)[1].split("```", 1)[0]
+    doc_examples = [(e.source, e.want) for e in doctest.DocTestParser().get_examples(pipeline.__doc__)]
+    assert [(e.source, e.want) for e in doctest.DocTestParser().get_examples(block)] == doc_examples
 
 
 def test_import_pipeline_is_cheap():
