@@ -36,9 +36,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import MAKEHUMAN, REFERENCE, ROOT, load_average, machine_lines  # noqa: E402
 
-from pipeline import gltf_io  # noqa: E402
+from pipeline.gltf import io as gltf_io  # noqa: E402
 from pipeline.gltf.select import select  # noqa: E402
 from pipeline.mesh.subdivide import subdivide_primitive  # noqa: E402
+from pipeline.recipe.runner import run_recipe  # noqa: E402
 
 DEFAULT_RECIPE = ROOT / "recipes" / "realtime.toml"
 
@@ -171,89 +172,129 @@ def exponent(t_ratio: float, s_ratio: float) -> float:
     return math.log(t_ratio) / math.log(s_ratio)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parse_args(argv: list[str] | None) -> argparse.Namespace:
+    """The command line; the defaults time the default recipe at 1x, 4x and 16x."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--recipe", type=Path, default=DEFAULT_RECIPE, help="recipe to time (default recipes/realtime.toml)")
     ap.add_argument("--select", default="Hair*,Eyelash*", help="comma-separated selectors of the parts to subdivide (default 'Hair*,Eyelash*')")
     ap.add_argument("--levels", default="0,1,2", help="subdivision levels (default 0,1,2 = 1x, 4x, 16x)")
     ap.add_argument("--repeats", type=int, default=2, help="runs per level; the fastest total and each step's fastest time are kept (default 2)")
     ap.add_argument("--with-validation", action="store_true", help="keep the recipe's [validation] section")
-    args = ap.parse_args(argv)
-    selectors = [s.strip() for s in args.select.split(",") if s.strip()]
-    levels = [int(x) for x in args.levels.split(",")]
-    from pipeline.recipe.runner import run_recipe
+    return ap.parse_args(argv)
 
-    print("bench/scaling.py: recipe time against input size (hair and lashes subdivided)")
-    print("\n".join(machine_lines()))
-    if args.recipe.is_file():
-        text = args.recipe.read_text(encoding="utf-8")
-        base = args.recipe.resolve().parent
+
+def _recipe_source(recipe: Path) -> tuple[str, Path, str] | None:
+    """``(recipe text, input GLB, label)``, falling back to a built-in recipe; ``None`` if no avatar.
+
+    A clone without the recipe can still measure scaling on whichever avatar it has,
+    and the label says which was timed so outputs are not compared across recipes.
+    """
+    if recipe.is_file():
+        text = recipe.read_text(encoding="utf-8")
+        base = recipe.resolve().parent
         src = (base / tomllib.loads(text)["input"]).resolve()
         try:
-            label = str(args.recipe.resolve().relative_to(ROOT))
+            label = str(recipe.resolve().relative_to(ROOT))
         except ValueError:
-            label = str(args.recipe)
+            label = str(recipe)
+        return text, src, label
+    if REFERENCE.is_file():
+        text, src, label = FALLBACK_REFERENCE, REFERENCE, "built-in minimal recipe on assets_src/reference_avatar.glb"
+    elif MAKEHUMAN.is_file():
+        text, src, label = FALLBACK_MAKEHUMAN, MAKEHUMAN, "built-in minimal recipe on the MakeHuman avatar"
     else:
-        if REFERENCE.is_file():
-            text, src, label = FALLBACK_REFERENCE, REFERENCE, "built-in minimal recipe on assets_src/reference_avatar.glb"
-        elif MAKEHUMAN.is_file():
-            text, src, label = FALLBACK_MAKEHUMAN, MAKEHUMAN, "built-in minimal recipe on the MakeHuman avatar"
-        else:
-            print("no recipe and no avatar found; nothing to run")
-            return 2
-        print(f"NOTE: {args.recipe} not found; using the {label}")
+        print("no recipe and no avatar found; nothing to run")
+        return None
+    print(f"NOTE: {recipe} not found; using the {label}")
+    return text, src, label
+
+
+def _print_plan(text: str, label: str, src: Path, selectors: list[str], levels: list[int], with_validation: bool) -> None:
+    """What will be timed: the recipe's steps, its input and the subdivision levels."""
     steps = tomllib.loads(text).get("steps", [])
     print(f"recipe: {label} ({len(steps)} steps: {', '.join(s.get('name') or s['op'] for s in steps)}); input {src.name}; "
-          f"validation {'kept' if args.with_validation else 'dropped'}")
+          f"validation {'kept' if with_validation else 'dropped'}")
     print(f"subdivided: {', '.join(selectors)} at levels {levels} (x{', x'.join(str(4**lv) for lv in levels)} their triangles)")
     print()
 
-    runs = []
-    with tempfile.TemporaryDirectory() as d:
-        tmp = Path(d)
-        for lv in levels:
-            glb = tmp / f"subdiv{lv}.glb"
-            tris, chosen, sub_secs = subdivided(src, selectors, lv, glb)
-            out_dir = tmp / f"out{lv}"
-            rpath = tmp / f"recipe{lv}.toml"
-            rpath.write_text(rewrite_recipe(text, glb, out_dir, args.with_validation), encoding="utf-8")
-            total, step_secs = math.inf, None
-            for _ in range(max(args.repeats, 1)):
-                t0 = time.perf_counter()
-                code, report, _ = run_recipe(rpath, out_dir, quiet=True, progress=False)
-                total = min(total, time.perf_counter() - t0)
-                secs_now = [s["seconds"] for s in report["steps"]]
-                step_secs = secs_now if step_secs is None else [min(a, b) for a, b in zip(step_secs, secs_now)]
-            step_rows = []
-            for s, secs in zip(report["steps"], step_secs):
-                size = sum(tris.get(n, 0) for n in s["matched"]) or s["before"]["triangles"]
-                step_rows.append((s.get("name") or s["op"], secs, size))
-            failed = [f"{b['metric']}{'(' + b['part'] + ')' if b.get('part') else ''} {b['actual']} > {b['limit']}" for b in report["budget"] if not b["ok"]]
-            runs.append({"level": lv, "tris": sum(tris.values()), "secs": total, "code": code, "steps": step_rows,
-                         "out_tris": report["output"]["triangles"], "sub_secs": sub_secs,
-                         "parts": sum(tris[n] for n in chosen)})
-            print(f"level {lv} (x{4**lv}): input {runs[-1]['tris']:,} triangles (subdivided parts {runs[-1]['parts']:,}), "
-                  f"output {runs[-1]['out_tris']:,}; recipe {total:.2f}s (exit {code}{'; budget failed: ' + ', '.join(failed) if failed else ''}); "
-                  f"subdivision itself {sub_secs:.2f}s; load average {load_average()}")
-            print("  triangles after each step: " + ", ".join(f"{s.get('name') or s['op']} {s['after']['triangles']:,}" for s in report["steps"]))
-            trials = [f"{s.get('name') or s['op']}: {m.get('name')} {len(m['tried'])} trial(s), kept {m.get('triangles_after', 0):,}"
-                      for s in report["steps"] for m in (s.get("metrics") or {}).get("meshes", []) if isinstance(m, dict) and "tried" in m]
-            if trials:
-                print("  guarded decimation (its work depends on how soon the guard settles): " + "; ".join(trials))
 
+def _time_recipe(rpath: Path, out_dir: Path, repeats: int) -> tuple[float, list[float], int, dict]:
+    """Fastest total and fastest time per step over ``repeats`` runs, with the last exit code and report.
+
+    Steps are minimised separately, since the fastest run overall need not have the
+    fastest of every step on a shared machine.
+    """
+    total, step_secs = math.inf, None
+    for _ in range(max(repeats, 1)):
+        t0 = time.perf_counter()
+        code, report, _ = run_recipe(rpath, out_dir, quiet=True, progress=False)
+        total = min(total, time.perf_counter() - t0)
+        secs_now = [s["seconds"] for s in report["steps"]]
+        step_secs = secs_now if step_secs is None else [min(a, b) for a, b in zip(step_secs, secs_now)]
+    return total, step_secs, code, report
+
+
+def _print_level(run: dict, report: dict) -> None:
+    """One level's summary lines: sizes, time, budget failures and guarded-decimation trials.
+
+    Guarded decimation's work depends on how soon its guard settles, not only on
+    size, so its trial counts are shown to explain its times.
+    """
+    lv, code = run["level"], run["code"]
+    failed = [f"{b['metric']}{'(' + b['part'] + ')' if b.get('part') else ''} {b['actual']} > {b['limit']}" for b in report["budget"] if not b["ok"]]
+    print(f"level {lv} (x{4**lv}): input {run['tris']:,} triangles (subdivided parts {run['parts']:,}), "
+          f"output {run['out_tris']:,}; recipe {run['secs']:.2f}s (exit {code}{'; budget failed: ' + ', '.join(failed) if failed else ''}); "
+          f"subdivision itself {run['sub_secs']:.2f}s; load average {load_average()}")
+    print("  triangles after each step: " + ", ".join(f"{s.get('name') or s['op']} {s['after']['triangles']:,}" for s in report["steps"]))
+    trials = [f"{s.get('name') or s['op']}: {m.get('name')} {len(m['tried'])} trial(s), kept {m.get('triangles_after', 0):,}"
+              for s in report["steps"] for m in (s.get("metrics") or {}).get("meshes", []) if isinstance(m, dict) and "tried" in m]
+    if trials:
+        print("  guarded decimation (its work depends on how soon the guard settles): " + "; ".join(trials))
+
+
+def _run_level(tmp: Path, lv: int, src: Path, selectors: list[str], text: str, args: argparse.Namespace) -> dict:
+    """Subdivide, rewrite the recipe for that input, time it, and print the level's lines.
+
+    A step's size is the input triangles of the sub-meshes it matched (or the whole
+    input when it matched none by name), so each step is compared with its own input.
+    """
+    glb = tmp / f"subdiv{lv}.glb"
+    tris, chosen, sub_secs = subdivided(src, selectors, lv, glb)
+    out_dir = tmp / f"out{lv}"
+    rpath = tmp / f"recipe{lv}.toml"
+    rpath.write_text(rewrite_recipe(text, glb, out_dir, args.with_validation), encoding="utf-8")
+    total, step_secs, code, report = _time_recipe(rpath, out_dir, args.repeats)
+    step_rows = []
+    for s, secs in zip(report["steps"], step_secs):
+        size = sum(tris.get(n, 0) for n in s["matched"]) or s["before"]["triangles"]
+        step_rows.append((s.get("name") or s["op"], secs, size))
+    run = {"level": lv, "tris": sum(tris.values()), "secs": total, "code": code, "steps": step_rows,
+           "out_tris": report["output"]["triangles"], "sub_secs": sub_secs,
+           "parts": sum(tris[n] for n in chosen)}
+    _print_level(run, report)
+    return run
+
+
+def _cell(secs: float, size: float, secs1: float, size1: float) -> tuple[str, float, float, float]:
+    """A table cell (seconds, time ratio, size ratio, exponent) against the 1x level, and its numbers."""
+    tr, sr = secs / max(secs1, 1e-9), size / max(size1, 1)
+    ex = exponent(tr, sr)
+    return f"{secs:>10.2f}{tr:>7.2f}{sr:>9.2f}{ex:>6.2f}", tr, sr, ex
+
+
+def _print_table(runs: list[dict]) -> tuple[list[tuple], list[tuple]]:
+    """Print the growth table; returns the whole-run verdicts and the largest level's step verdicts.
+
+    Everything is relative to the first level, so the table reads as growth, and the
+    time outside the steps (load, save, report) gets its own row.
+    """
     base_run = runs[0]
     print()
     print(f"{'':<22}" + "".join(f"{'x' + str(4 ** r['level']):>32}" for r in runs))
     print(f"{'':<22}" + "".join(f"{'seconds   t/t1  size/s1    exp':>32}" for _ in runs))
-
-    def row(label, secs, size, secs1, size1):
-        tr, sr = secs / max(secs1, 1e-9), size / max(size1, 1)
-        ex = exponent(tr, sr)
-        return f"{secs:>10.2f}{tr:>7.2f}{sr:>9.2f}{ex:>6.2f}", tr, sr, ex
-
     line, verdicts = f"{'total (whole run)':<22}", []
     for r in runs:
-        cell, tr, sr, ex = row("total", r["secs"], r["tris"], base_run["secs"], base_run["tris"])
+        cell, tr, sr, ex = _cell(r["secs"], r["tris"], base_run["secs"], base_run["tris"])
         line += f"{cell:>32}"
         if r is not base_run:
             verdicts.append((r["level"], tr, sr, ex))
@@ -264,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
         for r in runs:
             _, secs, size = r["steps"][i]
             _, secs1, size1 = base_run["steps"][i]
-            cell, tr, sr, ex = row(name, secs, size, secs1, size1)
+            cell, tr, sr, ex = _cell(secs, size, secs1, size1)
             line += f"{cell:>32}"
             if r is runs[-1] and len(runs) > 1:
                 step_verdicts.append((name, tr, sr, ex))
@@ -272,7 +313,16 @@ def main(argv: list[str] | None = None) -> int:
     other = [r["secs"] - sum(s[1] for s in r["steps"]) for r in runs]
     print(f"{'load/save/report':<22}" + "".join(f"{o:>10.2f}{o / max(other[0], 1e-9):>7.2f}{'':>15}" for o in other))
     print()
-    print(f"times: fastest of {max(args.repeats, 1)} runs per level (total and each step separately)")
+    return verdicts, step_verdicts
+
+
+def _print_verdicts(repeats: int, verdicts: list[tuple], step_verdicts: list[tuple]) -> None:
+    """How to read the table, then whether the run and each step grew worse than linearly.
+
+    5% over linear is allowed for timing noise, and a step must also have grown 1.5x
+    to be flagged, so fast steps' jitter is not reported as bad scaling.
+    """
+    print(f"times: fastest of {max(repeats, 1)} runs per level (total and each step separately)")
     print("exp = log(t/t1) / log(size/s1): 1 is linear growth, below 1 better than linear, above 1 worse;")
     print("nan where the size did not change (steps on parts that were not subdivided: their time should stay flat).")
     for lv, tr, sr, ex in verdicts:
@@ -282,6 +332,27 @@ def main(argv: list[str] | None = None) -> int:
     if step_verdicts:
         print("per step at the largest size: " + "; ".join(f"{n} {tr:.2f}x time for {sr:.2f}x size" for n, tr, sr, ex in step_verdicts))
         print("steps growing worse than linearly in their own input: " + (", ".join(worse) if worse else "none"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Time the recipe at every subdivision level, then print the growth table and verdicts."""
+    args = _parse_args(argv)
+    selectors = [s.strip() for s in args.select.split(",") if s.strip()]
+    levels = [int(x) for x in args.levels.split(",")]
+
+    print("bench/scaling.py: recipe time against input size (hair and lashes subdivided)")
+    print("\n".join(machine_lines()))
+    found = _recipe_source(args.recipe)
+    if found is None:
+        return 2
+    text, src, label = found
+    _print_plan(text, label, src, selectors, levels, args.with_validation)
+
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        runs = [_run_level(tmp, lv, src, selectors, text, args) for lv in levels]
+    verdicts, step_verdicts = _print_table(runs)
+    _print_verdicts(args.repeats, verdicts, step_verdicts)
     return 0
 
 
