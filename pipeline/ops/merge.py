@@ -22,6 +22,11 @@ What has to stay right:
   animated weights are remapped to the merged mesh.
 * **Scene.**  Skinned primitives go on one node with the skin, static ones on one
   node at the scene root; emptied mesh nodes are removed, joints always kept.
+
+:func:`run` is a sequence of stages, each a function here that can be called alone:
+:func:`classify_parts`, :func:`merged_joints`, :func:`attach_rigid_parts`,
+:func:`bake_parts`, :func:`group_parts`, :func:`build_atlases`,
+:func:`build_primitives`, :func:`add_merged_meshes`, :func:`retire_merged_nodes`.
 """
 
 from __future__ import annotations
@@ -33,9 +38,26 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, SubMesh, Texture, TextureRef
+from pipeline.gltf.asset import (
+    AnimationChannel,
+    AnimationSampler,
+    Asset,
+    Image,
+    Material,
+    Mesh,
+    Node,
+    Primitive,
+    Sampler,
+    Skin,
+    SubMesh,
+    Texture,
+    TextureRef,
+)
+from pipeline.gltf.stats import totals
+from pipeline.mesh.prune import prune
 from pipeline.ops.base import OpContext, OpError, StepOptions
 from pipeline.texture import atlas as atl
+from pipeline.texture.images import encode_png
 
 NAME = "merge"
 TRANSFORM_PATHS = ("translation", "rotation", "scale", "matrix")
@@ -92,7 +114,16 @@ class Options(StepOptions):
 
 
 @dataclass
-class _Part:
+class Part:
+    """One selected primitive on its way into a merged draw.
+
+    ``mode`` says how the part follows the skeleton: ``skin`` (its own weights, of
+    ``skin``), ``rigid`` (weighted fully to the node ``joint``, ``matrix`` taking it into
+    that joint's bind space) or ``static`` (``matrix``, its world matrix, baked in).
+    ``attrs``, ``targets``, ``names`` and ``triangles`` are the working copy that the
+    stages rewrite; ``prim`` is the untouched source.
+    """
+
     sm: SubMesh
     prim: Primitive
     material: Material
@@ -107,11 +138,45 @@ class _Part:
     triangles: np.ndarray | None = None
 
 
+@dataclass
+class JointList:
+    """The one joint list of the merged skin.
+
+    Attributes
+    ----------
+    skins : list of int
+        Source skins that contribute, in index order.
+    joints : list of int
+        Node index of each merged joint: the union of the skins' joints, first seen first.
+    ibm : numpy.ndarray
+        ``(len(joints), 4, 4)`` inverse bind matrices; the first skin binding a joint wins.
+    index : dict of int to int
+        Node index -> position in ``joints``.
+    """
+
+    skins: list[int]
+    joints: list[int]
+    ibm: np.ndarray
+    index: dict[int, int]
+
+
+# ---------------------------------------------------------------- small helpers
 def _animated_nodes(asset: Asset) -> set[int]:
+    """Nodes whose transform is animated (baking such a transform would freeze it)."""
     return {c.node for a in asset.animations for c in a.channels if c.node is not None and c.path in TRANSFORM_PATHS}
 
 
+def _joint_skins(asset: Asset) -> dict[int, list[int]]:
+    """Joint node -> the skins that list it, in skin order."""
+    out: dict[int, list[int]] = {}
+    for si, sk in enumerate(asset.skins):
+        for j in sk.joints:
+            out.setdefault(j, []).append(si)
+    return out
+
+
 def _ancestors(parents: np.ndarray, i: int) -> list[int]:
+    """Ancestors of node ``i``, nearest first."""
     out = []
     i = int(parents[i])
     while i >= 0:
@@ -121,6 +186,7 @@ def _ancestors(parents: np.ndarray, i: int) -> list[int]:
 
 
 def _target_names(asset: Asset, sm: SubMesh, prim: Primitive) -> list[str]:
+    """Name of each morph target of ``prim``; unnamed ones get ``<mesh>:target<k>`` so they never merge by accident."""
     mesh = asset.meshes[sm.mesh]
     names = list(mesh.target_names or [])
     label = mesh.name or f"mesh{sm.mesh}"
@@ -128,6 +194,7 @@ def _target_names(asset: Asset, sm: SubMesh, prim: Primitive) -> list[str]:
 
 
 def _default_weights(asset: Asset, sm: SubMesh, n: int) -> list[float]:
+    """The ``n`` default morph weights of a sub-mesh (node weights override mesh weights)."""
     node = asset.nodes[sm.node]
     w = node.weights if node.weights is not None else asset.meshes[sm.mesh].weights
     w = list(w or [])
@@ -168,8 +235,214 @@ def _tangents(pos: np.ndarray, nrm: np.ndarray, uv: np.ndarray, tris: np.ndarray
     return np.concatenate([tan, w[:, None]], axis=1).astype(np.float32)
 
 
+# ---------------------------------------------------------------- stage: classify
+def classify_parts(asset: Asset, targets: list[SubMesh], rigid_attach: bool) -> tuple[list[Part], list[dict]]:
+    """Decide how each selected primitive will follow the skeleton, or why it cannot merge.
+
+    A merged draw has one skin or none, so every part must be expressed by its own skin
+    weights (``skin``), as a rigid attachment to its nearest ancestor joint (``rigid``),
+    or with its world matrix baked into its vertices (``static``).  Non-triangle
+    primitives are skipped, and so are parts whose node (or a non-joint parent) is
+    animated: baking that transform would freeze the animation.
+
+    Parameters
+    ----------
+    asset : Asset
+        The asset; read only.
+    targets : list of SubMesh
+        The selected sub-meshes, in selection order (the merged vertex order).
+    rigid_attach : bool
+        Attach non-skinned parts under a joint to that joint (else they are static).
+
+    Returns
+    -------
+    parts : list of Part
+        One per mergeable sub-mesh, in selection order.
+    skipped : list of dict
+        ``{"part", "reason"}`` for each sub-mesh left alone.
+    """
+    world = asset.world_matrices()
+    parents = asset.parents()
+    animated = _animated_nodes(asset)
+    joint_skins = _joint_skins(asset)
+    parts: list[Part] = []
+    skipped: list[dict] = []
+    for sm in targets:
+        prim = asset.primitive(sm)
+        if prim.mode != 4:
+            skipped.append({"part": sm.name, "reason": f"primitive mode {prim.mode} is not triangles"})
+            continue
+        mat = asset.materials[prim.material] if prim.material is not None else Material(name="default")
+        if asset.nodes[sm.node].skin is not None and "JOINTS_0" in prim.attributes and "WEIGHTS_0" in prim.attributes:
+            parts.append(Part(sm, prim, mat, prim.material, "skin", skin=asset.nodes[sm.node].skin))
+            continue
+        anc = _ancestors(parents, sm.node)
+        joint = next((a for a in anc if a in joint_skins), None) if rigid_attach else None
+        chain = [sm.node] + (anc[: anc.index(joint)] if joint is not None else anc)
+        if any(c in animated for c in chain):
+            skipped.append({"part": sm.name, "reason": "its node (or a non-joint parent) is animated; baking its transform would freeze it"})
+        elif joint is not None:
+            parts.append(Part(sm, prim, mat, prim.material, "rigid", joint=joint))
+        else:
+            parts.append(Part(sm, prim, mat, prim.material, "static", matrix=world[sm.node]))
+    return parts, skipped
+
+
+# ---------------------------------------------------------------- stage: one joint list
+def merged_joints(asset: Asset, parts: list[Part]) -> JointList:
+    """Union the joints of every skin the parts use into the merged skin's joint list.
+
+    One draw can reference one skin only.  A joint keeps the inverse bind of the first
+    skin listing it; parts of other skins that bind it differently are moved into that
+    bind by :func:`bake_parts`.  With only rigid parts, the first skin of their joints
+    is used, so they still follow the skeleton.
+
+    Parameters
+    ----------
+    asset : Asset
+        The asset; read only.
+    parts : list of Part
+        Classified parts (:func:`classify_parts`).
+
+    Returns
+    -------
+    JointList
+        Empty when no part is skinned or rigid.
+    """
+    used = sorted({p.skin for p in parts if p.mode == "skin"})
+    if not used:
+        joint_skins = _joint_skins(asset)
+        used = sorted({joint_skins[p.joint][0] for p in parts if p.mode == "rigid"})[:1]
+    joints: list[int] = []
+    ibm: list[np.ndarray] = []
+    index: dict[int, int] = {}
+    for si in used:
+        sk = asset.skins[si]
+        for k, j in enumerate(sk.joints):
+            if j not in index:
+                index[j] = len(joints)
+                joints.append(j)
+                ibm.append(np.asarray(sk.inverse_bind_matrices[k], dtype=np.float64))
+    return JointList(used, joints, np.array(ibm) if ibm else np.zeros((0, 4, 4)), index)
+
+
+# ---------------------------------------------------------------- stage: rigid parts
+def attach_rigid_parts(asset: Asset, parts: list[Part], jl: JointList) -> list[str]:
+    """Bind each rigid part to its nearest ancestor joint of the merged skin.
+
+    A skinned draw ignores its node's transform, so a rigid part (glasses under the
+    head) must be put in its joint's bind space: skinning at rest then reproduces its
+    world placement, and posing the joint carries it along.  A part whose joints are
+    all outside the merged skin becomes static instead (with a note).
+
+    Parameters
+    ----------
+    asset : Asset
+        The asset; read only.
+    parts : list of Part
+        Classified parts; rigid ones get ``joint`` and ``matrix`` set (or turn static).
+    jl : JointList
+        The merged joint list (:func:`merged_joints`).
+
+    Returns
+    -------
+    list of str
+        A note per rigid part merged as static.
+    """
+    world = asset.world_matrices()
+    parents = asset.parents()
+    notes = []
+    for p in parts:
+        if p.mode != "rigid":
+            continue
+        j = next((a for a in _ancestors(parents, p.sm.node) if a in jl.index), None)
+        if j is None:
+            p.mode, p.matrix, p.joint = "static", world[p.sm.node], None
+            notes.append(f"{p.sm.name}: its parent joint is not in the merged skin; merged as static")
+        else:
+            p.joint = j
+            p.matrix = np.linalg.inv(world[j] @ jl.ibm[jl.index[j]]) @ world[p.sm.node]
+    return notes
+
+
+# ---------------------------------------------------------------- stage: bake geometry
+def bake_parts(asset: Asset, parts: list[Part], jl: JointList) -> list[str]:
+    """Copy each part's geometry and express it in the merged draw's space.
+
+    Parts of different nodes can share a primitive only once their vertices agree on
+    one space: skinned parts get their joint indices remapped to the merged joint list
+    (and are moved into the kept bind where their skin bound a joint differently);
+    rigid and static parts get their ``matrix`` baked in, rigid ones then weighted fully
+    to their joint.  Parts without NORMAL get area-weighted normals, since the merged
+    primitive has NORMAL if any part has it.
+
+    Parameters
+    ----------
+    asset : Asset
+        The asset; read only.
+    parts : list of Part
+        Parts after :func:`attach_rigid_parts`; their working copies are filled in.
+    jl : JointList
+        The merged joint list.
+
+    Returns
+    -------
+    list of str
+        A note per skinned part moved into the merged bind pose.
+    """
+    notes = []
+    for p in parts:
+        _copy_geometry(asset, p)
+        if p.mode == "skin":
+            if _remap_skin(asset, p, jl):
+                notes.append(f"{p.sm.name}: moved into the merged skin's bind pose")
+        else:
+            _bake_transform(p, jl)
+    return notes
+
+
+def _copy_geometry(asset: Asset, p: Part) -> None:
+    """Fill the part's working copy (attributes, targets, names, triangles, normals) from its source."""
+    p.attrs = {k: v.copy() for k, v in p.prim.attributes.items()}
+    p.targets = [{k: v.copy() for k, v in t.items()} for t in p.prim.targets]
+    p.names = _target_names(asset, p.sm, p.prim)
+    p.triangles = p.prim.triangles().astype(np.int64)
+    if "NORMAL" not in p.attrs:
+        p.attrs["NORMAL"] = _vertex_normals(p.attrs["POSITION"].astype(np.float64), p.triangles)
+
+
+def _remap_skin(asset: Asset, p: Part, jl: JointList) -> bool:
+    """Point a skinned part's joints at the merged list; returns whether it changed bind pose."""
+    sk = asset.skins[p.skin]
+    lut = np.array([jl.index[j] for j in sk.joints], dtype=np.int64)
+    corr = np.array([np.linalg.inv(jl.ibm[jl.index[j]]) @ np.asarray(sk.inverse_bind_matrices[k]) for k, j in enumerate(sk.joints)])
+    moved = not np.allclose(corr, np.eye(4), atol=1e-6)
+    if moved:
+        _blend_correction(p.attrs, p.targets, corr)
+    for k in [k for k in p.attrs if k.startswith("JOINTS_")]:
+        p.attrs[k] = lut[np.minimum(p.attrs[k].astype(np.int64), len(lut) - 1)].astype(np.uint16)
+    return moved
+
+
+def _bake_transform(p: Part, jl: JointList) -> None:
+    """Bake a rigid or static part's matrix; a rigid part is then weighted fully to its joint."""
+    p.triangles = _bake_matrix(p.attrs, p.targets, p.triangles, p.matrix)
+    for k in [k for k in p.attrs if k.startswith(("JOINTS_", "WEIGHTS_"))]:
+        del p.attrs[k]
+    if p.mode == "rigid":
+        n = len(p.attrs["POSITION"])
+        jt = np.zeros((n, 4), np.uint16)
+        jt[:, 0] = jl.index[p.joint]
+        wt = np.zeros((n, 4), np.float32)
+        wt[:, 0] = 1.0
+        p.attrs["JOINTS_0"], p.attrs["WEIGHTS_0"] = jt, wt
+
+
 def _bake_matrix(attrs: dict, targets: list[dict], tris: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 to a part's positions, normals, tangents and deltas; returns triangles."""
+    """Apply a 4x4 to a part's positions, normals, tangents and deltas; returns triangles.
+
+    Normals use the inverse transpose; a mirroring matrix flips the winding back.
+    """
     m3 = m[:3, :3]
     nm = np.linalg.inv(m3).T
     det = np.linalg.det(m3)
@@ -199,7 +472,11 @@ def _bake_matrix(attrs: dict, targets: list[dict], tris: np.ndarray, m: np.ndarr
 
 
 def _blend_correction(attrs: dict, targets: list[dict], corr: np.ndarray) -> None:
-    """Move skinned vertices from their skin's bind into the merged skin's bind."""
+    """Move skinned vertices from their skin's bind into the merged skin's bind.
+
+    ``corr[k]`` takes joint ``k``'s old bind space to its merged one; each vertex gets
+    the weight-blended correction (identity where its weights are all zero).
+    """
     js = [k for k in attrs if k.startswith("JOINTS_")]
     n = len(attrs["POSITION"])
     mats = np.zeros((n, 4, 4))
@@ -211,16 +488,44 @@ def _blend_correction(attrs: dict, targets: list[dict], corr: np.ndarray) -> Non
     mats /= np.where(mats[:, 3:4, 3:4] != 0, mats[:, 3:4, 3:4], 1.0)
     p = np.concatenate([attrs["POSITION"].astype(np.float64), np.ones((n, 1))], axis=1)
     attrs["POSITION"] = np.einsum("nij,nj->ni", mats, p)[:, :3].astype(np.float32)
-    for k in ("NORMAL",):
-        if k in attrs:
-            v = np.einsum("nij,nj->ni", mats[:, :3, :3], attrs[k].astype(np.float64))
-            attrs[k] = (v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)).astype(np.float32)
+    if "NORMAL" in attrs:
+        v = np.einsum("nij,nj->ni", mats[:, :3, :3], attrs["NORMAL"].astype(np.float64))
+        attrs["NORMAL"] = (v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)).astype(np.float32)
     for tg in targets:
         for k in list(tg):
             tg[k] = np.einsum("nij,nj->ni", mats[:, :3, :3], tg[k][:, :3].astype(np.float64)).astype(np.float32)
 
 
-def _state_key(part: _Part, skinned: bool, by_material: bool, alpha_double_sided: bool = False) -> tuple:
+# ---------------------------------------------------------------- stage: render states
+def group_parts(parts: list[Part], by_material: bool, alpha_double_sided: bool) -> dict[tuple, list[int]]:
+    """Group parts by render state: each group becomes one primitive (one draw call).
+
+    Parts can share a draw only if a renderer would draw them with the same pipeline
+    state and shader; see :func:`_state_key`.  Without an atlas, different materials
+    cannot be reconciled, so the material index joins the key.
+
+    Parameters
+    ----------
+    parts : list of Part
+        Baked parts.
+    by_material : bool
+        Also split by material index (``atlas = false``).
+    alpha_double_sided : bool
+        Treat MASK and BLEND parts as double-sided (one draw per alpha mode).
+
+    Returns
+    -------
+    dict of tuple to list of int
+        Render-state key -> indices into ``parts``, both in first-seen order.
+    """
+    groups: dict[tuple, list[int]] = {}
+    for i, p in enumerate(parts):
+        groups.setdefault(_state_key(p, p.mode != "static", by_material, alpha_double_sided), []).append(i)
+    return groups
+
+
+def _state_key(part: Part, skinned: bool, by_material: bool, alpha_double_sided: bool) -> tuple:
+    """``(alpha mode, MASK cutoff, double-sided, skinned, extension names[, material])``."""
     m = part.material
     ds = bool(m.double_sided) or (alpha_double_sided and m.alpha_mode in ("MASK", "BLEND"))
     key = (m.alpha_mode, round(float(m.alpha_cutoff), 4) if m.alpha_mode == "MASK" else None, ds, skinned, tuple(sorted(m.extensions)))
@@ -230,6 +535,430 @@ def _state_key(part: _Part, skinned: bool, by_material: bool, alpha_double_sided
 def _atlas_key(state: tuple) -> tuple:
     """Render states that may share an atlas: every opaque one; masked/blended by mode and cutoff."""
     return ("OPAQUE", None) if state[0] == "OPAQUE" else (state[0], state[1])
+
+
+# ---------------------------------------------------------------- stage: atlases
+def build_atlases(asset: Asset, parts: list[Part], groups: dict[tuple, list[int]], options: Options) -> dict[tuple, tuple[atl.Atlas, dict[str, int]]]:
+    """Pack the groups' materials into texture atlases and remap the parts' UVs onto them.
+
+    Different materials can share a draw only through one set of textures.  There is
+    one atlas per alpha mode (and cutoff), not one for all: at deep mips a chart's
+    texels average with its neighbours', and an opaque neighbour's alpha would make a
+    blended cornea opaque.  The atlas images are added to ``asset`` as textures.
+
+    Parameters
+    ----------
+    asset : Asset
+        Gets the atlas images, textures and a sampler.
+    parts : list of Part
+        Baked parts; their UVs (and, if re-charted, their vertices) are rewritten.
+    groups : dict of tuple to list of int
+        Render-state groups (:func:`group_parts`).
+    options : Options
+        The atlas settings and ``mesh_name``; nothing is built when ``atlas`` is false.
+
+    Returns
+    -------
+    dict of tuple to (Atlas, dict of str to int)
+        Atlas key (:func:`_atlas_key`) -> the atlas and its slot -> texture index.
+    """
+    if not options.atlas:
+        return {}
+    opt = _atlas_options(options)
+    by_alpha: dict[tuple, list[int]] = {}
+    for key, idxs in groups.items():
+        by_alpha.setdefault(_atlas_key(key), []).extend(idxs)
+    atlases = {}
+    for akey, idxs in by_alpha.items():
+        idxs = sorted(idxs)
+        atlas = _build_atlas(asset, [parts[i] for i in idxs], opt)
+        needs_tangent = "normalTexture" in atlas.images
+        for i, lay in zip(idxs, atlas.layouts):
+            _apply_layout(parts[i], lay, needs_tangent)
+        label = options.mesh_name if akey[0] == "OPAQUE" else f"{options.mesh_name}_{akey[0].lower()}"
+        atlases[akey] = (atlas, _add_atlas_textures(asset, atlas, opaque_only=akey[0] == "OPAQUE", name=label))
+    return atlases
+
+
+def _atlas_options(options: Options) -> atl.AtlasOptions:
+    """The atlas builder's settings from the step options."""
+    return atl.AtlasOptions(
+        options.max_atlas_size,
+        options.padding,
+        options.min_density,
+        options.square_atlas,
+        options.box_max_tiles,
+        repeat_priority=options.repeat_priority,
+        mip_padding=options.mip_padding,
+        mip_align=options.mip_align,
+        overdense=options.overdense,
+    )
+
+
+def _build_atlas(asset: Asset, aparts: list[Part], opt: atl.AtlasOptions) -> atl.Atlas:
+    """One atlas over ``aparts`` (all their UV sets); an atlas failure is the user's to fix."""
+    items = []
+    for p in aparts:
+        uvs = {int(k.split("_")[1]): p.attrs[k] for k in p.attrs if k.startswith("TEXCOORD_")}
+        items.append(atl.AtlasPart(p.sm.name, p.material, p.material_index, p.triangles, p.attrs["POSITION"], uvs))
+    try:
+        return atl.build_atlas(asset, items, opt)
+    except atl.AtlasError as e:
+        raise OpError(f"merge: {e}") from None
+
+
+def _apply_layout(p: Part, lay: atl.PartLayout, needs_tangent: bool) -> None:
+    """Give a part its atlas UVs (TEXCOORD_0 only), re-indexing it where the atlas split or re-charted it.
+
+    Tangents are computed first from the part's own UVs where the atlas has a normal
+    map and the part has none, so its normal map's frame survives the remap.
+    """
+    if needs_tangent and "TANGENT" not in p.attrs and "normalTexture" in p.material.texture_refs():
+        uvk = f"TEXCOORD_{atl.ref_tex_coord(p.material.normal_texture)}"
+        if uvk in p.attrs:
+            p.attrs["TANGENT"] = _tangents(p.attrs["POSITION"], p.attrs["NORMAL"], p.attrs[uvk], p.triangles)
+    vm = lay.vmap
+    if lay.method == "unwrap" or len(vm) != len(p.attrs["POSITION"]):  # re-charted or seam-split
+        p.attrs = {k: v[vm] for k, v in p.attrs.items()}
+        p.targets = [{k: v[vm] for k, v in t.items()} for t in p.targets]
+        p.triangles = lay.triangles
+    for k in [k for k in p.attrs if k.startswith("TEXCOORD_")]:
+        del p.attrs[k]
+    if lay.method != "factors":
+        p.attrs["TEXCOORD_0"] = lay.uv
+
+
+def _add_atlas_textures(asset: Asset, atlas: atl.Atlas, opaque_only: bool, name: str) -> dict[str, int]:
+    """Encode the atlas images once and return slot -> texture index (ORM shares one image)."""
+    images = dict(atlas.images)
+    out: dict[str, int] = {}
+    if not images:
+        return out
+    asset.samplers.append(Sampler(mag_filter=9729, min_filter=9987, wrap_s=atl.CLAMP, wrap_t=atl.CLAMP, name=f"{name}_atlas"))
+    smp = len(asset.samplers) - 1
+    if "occlusionTexture" in images and "metallicRoughnessTexture" in images and images["occlusionTexture"].shape == images["metallicRoughnessTexture"].shape:
+        orm = images.pop("metallicRoughnessTexture").copy()
+        orm[..., 0] = images.pop("occlusionTexture")[..., 0]
+        images["orm"] = orm
+    for slot in sorted(images):
+        img = images[slot]
+        keep_alpha = slot == "baseColorTexture" and not opaque_only
+        data = encode_png(img if keep_alpha else img[..., :3])
+        label = {"baseColorTexture": "basecolor", "metallicRoughnessTexture": "metallic_roughness", "normalTexture": "normal", "occlusionTexture": "occlusion", "emissiveTexture": "emissive", "orm": "orm"}[slot]
+        asset.images.append(Image(data=data, mime_type="image/png", name=f"{name}_{label}"))
+        asset.textures.append(Texture(source=len(asset.images) - 1, sampler=smp, name=f"{name}_{label}"))
+        ti = len(asset.textures) - 1
+        if slot == "orm":
+            out["metallicRoughnessTexture"] = out["occlusionTexture"] = ti
+        else:
+            out[slot] = ti
+    return out
+
+
+# ---------------------------------------------------------------- stage: primitives
+def build_primitives(
+    asset: Asset, parts: list[Part], groups: dict[tuple, list[int]], atlases: dict[tuple, tuple[atl.Atlas, dict[str, int]]], mesh_name: str
+) -> list[tuple[tuple, Primitive, list[int]]]:
+    """Concatenate each group's parts into one primitive and give it its material.
+
+    This is where draw calls disappear.  With atlases, each render state gets one new
+    material on its atlas's textures; without, the group shares one source material.
+    Morph targets are left to :func:`add_merged_meshes`, which knows the whole mesh's
+    target names.
+
+    Parameters
+    ----------
+    asset : Asset
+        Gets the new materials.
+    parts : list of Part
+        Parts after :func:`build_atlases`.
+    groups : dict of tuple to list of int
+        Render-state groups (:func:`group_parts`).
+    atlases : dict
+        :func:`build_atlases`'s result (empty without atlas).
+    mesh_name : str
+        Prefix of the new materials' names.
+
+    Returns
+    -------
+    list of (tuple, Primitive, list of int)
+        Render-state key, merged primitive and part indices, in group order.
+    """
+    cache: dict[tuple, int] = {}
+    out = []
+    for key, idxs in groups.items():
+        gparts = [parts[i] for i in idxs]
+        prim = _concat(gparts)
+        if atlases:
+            atlas, tex = atlases[_atlas_key(key)]
+            prim.material = _group_material(asset, key, gparts[0].material, atlas, tex, cache, mesh_name)
+        else:
+            prim.material = gparts[0].material_index
+        out.append((key, prim, idxs))
+    return out
+
+
+def _concat(gparts: list[Part]) -> Primitive:
+    """One primitive from parts' baked attributes, indices offset per part, with ``merged_from`` extras."""
+    tris = []
+    off = 0
+    for p in gparts:
+        tris.append(p.triangles + off)
+        off += len(p.attrs["POSITION"])
+    prim = Primitive(attributes=_concat_attributes(gparts), indices=np.concatenate(tris).reshape(-1).astype(np.uint32))
+    prim.extras["merged_from"] = _merged_from(gparts)
+    return prim
+
+
+def _concat_attributes(gparts: list[Part]) -> dict[str, np.ndarray]:
+    """Stack the parts' attributes; skin, colour and tangent attributes some parts lack are filled.
+
+    Missing COLOR_n is white, TANGENT is +X, JOINTS/WEIGHTS are zero; an RGB colour next
+    to RGBA gets alpha 1.  A custom attribute only some parts have cannot be made up and
+    is dropped.
+    """
+    names = set().union(*[p.attrs for p in gparts])
+    attrs: dict[str, np.ndarray] = {}
+    for k in sorted(names):
+        have = [p for p in gparts if k in p.attrs]
+        if len(have) < len(gparts) and not (k.startswith(("JOINTS_", "WEIGHTS_", "COLOR_", "TANGENT"))):
+            continue
+        width = max(p.attrs[k].shape[1] if p.attrs[k].ndim > 1 else 1 for p in have)
+        cols = []
+        for p in gparts:
+            n = len(p.attrs["POSITION"])
+            if k in p.attrs:
+                a = p.attrs[k].reshape(n, -1)
+                if a.shape[1] < width:
+                    a = np.concatenate([a, np.ones((n, width - a.shape[1]), a.dtype)], axis=1)
+                cols.append(a)
+            elif k.startswith("COLOR_"):
+                cols.append(np.ones((n, width), np.float32))
+            elif k == "TANGENT":
+                cols.append(np.tile(np.array([[1, 0, 0, 1]], np.float32)[:, :width], (n, 1)))
+            else:
+                cols.append(np.zeros((n, width), have[0].attrs[k].dtype))
+        attrs[k] = np.ascontiguousarray(np.concatenate(cols, axis=0))
+    return attrs
+
+
+def _merged_from(gparts: list[Part]) -> list[dict]:
+    """Which source parts own which triangle range, so part budgets (e.g. the head region) still measure afterwards.
+
+    Merging an already merged primitive keeps its original parts, offset.
+    """
+    sources = []
+    first = 0
+    for p in gparts:
+        nested = p.prim.extras.get("merged_from")
+        if nested:
+            sources += [{**src, "first_triangle": int(first + src.get("first_triangle", 0))} for src in nested]
+        else:
+            sources.append({"name": p.sm.name, "node_path": p.sm.node_path, "first_triangle": int(first), "triangles": int(len(p.triangles))})
+        first += len(p.triangles)
+    return sources
+
+
+def _group_material(asset: Asset, key: tuple, first: Material, atlas: atl.Atlas, tex: dict[str, int], cache: dict, name: str) -> int:
+    """The material of one render state on its atlas (shared by groups of the same state); returns its index.
+
+    ``first`` is the group's first source material, whose extensions are kept (they are
+    part of the render state).
+    """
+    alpha, cutoff, ds = key[0], key[1], key[2]
+    mkey = (alpha, cutoff, ds, key[4])
+    if mkey in cache:
+        return cache[mkey]
+    f = atlas.factors
+    ref = {slot: TextureRef(ti) for slot, ti in tex.items()}
+    asset.materials.append(
+        Material(
+            name=f"{name}_{alpha.lower()}{'' if cutoff is None else f'_{cutoff:g}'}{'_2s' if ds else ''}",
+            base_color_factor=tuple(float(x) for x in f["base_color_factor"]),
+            base_color_texture=ref.get("baseColorTexture"),
+            metallic_factor=float(f["metallic_factor"]),
+            roughness_factor=float(f["roughness_factor"]),
+            metallic_roughness_texture=ref.get("metallicRoughnessTexture"),
+            normal_texture=ref.get("normalTexture"),
+            occlusion_texture=ref.get("occlusionTexture"),
+            emissive_texture=ref.get("emissiveTexture"),
+            emissive_factor=tuple(float(x) for x in f["emissive_factor"]),
+            alpha_mode=alpha,
+            alpha_cutoff=float(cutoff) if cutoff is not None else 0.5,
+            double_sided=ds,
+            extensions=copy.deepcopy(first.extensions),
+        )
+    )
+    cache[mkey] = len(asset.materials) - 1
+    return cache[mkey]
+
+
+# ---------------------------------------------------------------- stage: meshes and nodes
+def add_merged_meshes(asset: Asset, parts: list[Part], prims: list[tuple[tuple, Primitive, list[int]]], jl: JointList, mesh_name: str) -> list[dict]:
+    """Put the merged primitives on new meshes and nodes: skinned ones with the merged skin, static ones at the scene root.
+
+    A mesh has one list of morph target names for all its primitives, so targets are
+    merged by name here, over all the mesh's parts (zeros where a part lacks one), with
+    default weights and weight animations moved to the new node.
+
+    Parameters
+    ----------
+    asset : Asset
+        Gets the meshes, nodes (in the scene) and, if needed, the merged skin.
+    parts : list of Part
+        The parts.
+    prims : list of (tuple, Primitive, list of int)
+        :func:`build_primitives`'s result; the primitives get their targets.
+    jl : JointList
+        The merged joint list, for the skinned mesh's skin.
+    mesh_name : str
+        Name of the skinned mesh and node; the static one gets ``_static``.
+
+    Returns
+    -------
+    list of dict
+        Per primitive: render state, part names, triangle and vertex counts (skinned first).
+    """
+    info = []
+    for skinned, name in ((True, mesh_name), (False, f"{mesh_name}_static")):
+        group = [g for g in prims if g[0][3] == skinned]
+        if group:
+            info += _add_merged_mesh(asset, [[parts[i] for i in idxs] for _, _, idxs in group], group, jl if skinned else None, name)
+    return info
+
+
+def _add_merged_mesh(asset: Asset, gparts: list[list[Part]], group: list[tuple[tuple, Primitive, list[int]]], jl: JointList | None, name: str) -> list[dict]:
+    """One merged mesh on a new scene-root node (skinned when ``jl`` is given); returns its groups' info."""
+    members = [p for ps in gparts for p in ps]
+    names: list[str] = []
+    for p in members:
+        names += [nm for nm in p.names if nm not in names]
+    weights = [0.0] * len(names)
+    for p in members:
+        for nm, w in zip(p.names, _default_weights(asset, p.sm, len(p.names))):
+            if w != 0.0:
+                weights[names.index(nm)] = w
+    info = []
+    for (key, prim, _), ps in zip(group, gparts):
+        prim.targets = _merge_targets(ps, names)
+        state = {"alpha_mode": key[0], "alpha_cutoff": key[1], "double_sided": key[2], "skinned": key[3]}
+        info.append({"render_state": state, "parts": [p.sm.name for p in ps], "triangles": prim.triangle_count, "vertices": prim.vertex_count})
+    asset.meshes.append(Mesh(name, [prim for _, prim, _ in group], weights=weights if names else None, target_names=names or None))
+    node = Node(name=name, mesh=len(asset.meshes) - 1)
+    if jl is not None:
+        node.skin = _merged_skin(asset, jl)
+    asset.nodes.append(node)
+    ni = len(asset.nodes) - 1
+    if asset.scenes:
+        asset.scenes[asset.scene or 0].setdefault("nodes", []).append(ni)
+    if names:
+        node_names = {p.sm.node: p.names for p in members}
+        _remap_weight_animations(asset, {n: v for n, v in node_names.items() if v}, ni, names)
+    return info
+
+
+def _merged_skin(asset: Asset, jl: JointList) -> int:
+    """Index of the merged skin: the one used skin if it already is the joint list, else a new one."""
+    if len(jl.skins) == 1 and asset.skins[jl.skins[0]].joints == jl.joints:
+        return jl.skins[0]
+    skels = {asset.skins[s].skeleton for s in jl.skins}
+    asset.skins.append(Skin(joints=list(jl.joints), inverse_bind_matrices=jl.ibm.copy(), skeleton=skels.pop() if len(skels) == 1 else None, name="merged"))
+    return len(asset.skins) - 1
+
+
+def _merge_targets(gparts: list[Part], names: list[str]) -> list[dict[str, np.ndarray]]:
+    """Targets by name over the parts (zeros where a part lacks one)."""
+    if not names:
+        return []
+    kinds = sorted({k for p in gparts for t in p.targets for k in t} & {"POSITION", "NORMAL", "TANGENT"}) or ["POSITION"]
+    out = []
+    for nm in names:
+        tg = {}
+        for k in kinds:
+            cols = []
+            for p in gparts:
+                n = len(p.attrs["POSITION"])
+                if nm in p.names and k in p.targets[p.names.index(nm)]:
+                    cols.append(p.targets[p.names.index(nm)][k][:, :3].astype(np.float32))
+                else:
+                    cols.append(np.zeros((n, 3), np.float32))
+            tg[k] = np.concatenate(cols, axis=0)
+        out.append(tg)
+    return out
+
+
+def _remap_weight_animations(asset: Asset, node_names: dict[int, list[str]], new_node: int, merged_names: list[str]) -> None:
+    """Move morph-weight channels of merged nodes onto the merged node (by target name).
+
+    Several channels in one animation are resampled onto the union of their key times
+    (linear interpolation, or step if any channel steps; cubic-spline tangents are
+    dropped), since a node has one weights channel.
+    """
+    col = {n: i for i, n in enumerate(merged_names)}
+    for a in asset.animations:
+        chans = [c for c in a.channels if c.path == "weights" and c.node in node_names]
+        if not chans:
+            continue
+        times = np.unique(np.concatenate([a.samplers[c.sampler].input.reshape(-1) for c in chans]))
+        out = np.zeros((len(times), len(merged_names)), np.float32)
+        for c in chans:
+            names = node_names[c.node]
+            vals = _resample_weights(a.samplers[c.sampler], len(names), times)
+            for j, nm in enumerate(names):
+                out[:, col[nm]] = vals[:, j]
+        interp = "STEP" if any(a.samplers[c.sampler].interpolation == "STEP" for c in chans) else "LINEAR"
+        a.channels = [c for c in a.channels if c not in chans]
+        a.samplers.append(AnimationSampler(times.astype(np.float32), out.reshape(-1), interp))
+        a.channels.append(AnimationChannel(len(a.samplers) - 1, new_node, "weights"))
+
+
+def _resample_weights(smp: AnimationSampler, k: int, times: np.ndarray) -> np.ndarray:
+    """A weights sampler's ``k`` values at ``times``: held for STEP, else linear (spline values, no tangents)."""
+    t = smp.input.reshape(-1)
+    vals = smp.output.reshape(-1)
+    vals = vals.reshape(len(t), 3, k)[:, 1, :] if smp.interpolation == "CUBICSPLINE" else vals.reshape(len(t), k)
+    if smp.interpolation == "STEP":
+        return vals[np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 1)]
+    return np.stack([np.interp(times, t, vals[:, j]) for j in range(k)], axis=1)
+
+
+# ---------------------------------------------------------------- stage: old nodes
+def retire_merged_nodes(asset: Asset, parts: list[Part]) -> int:
+    """Take the merged primitives off their old nodes and delete the nodes left empty.
+
+    Otherwise every part would be drawn twice.  A node keeps a copy of its mesh with
+    the primitives that were not selected.  An emptied node is deleted only when
+    nothing needs it: not a joint or skeleton root, no children, camera or animation.
+
+    Parameters
+    ----------
+    asset : Asset
+        Meshes are replaced, nodes removed and every node index remapped.
+    parts : list of Part
+        The merged parts (their sub-mesh keys say which primitives went).
+
+    Returns
+    -------
+    int
+        The number of nodes removed.
+    """
+    merged_keys = {p.sm.key for p in parts}
+    needed = set(_joint_skins(asset)) | {sk.skeleton for sk in asset.skins if sk.skeleton is not None}
+    needed |= {c.node for a in asset.animations for c in a.channels}
+    remove = set()
+    for ni in sorted({p.sm.node for p in parts}):
+        node = asset.nodes[ni]
+        mesh = asset.meshes[node.mesh]
+        keep = [pr for k, pr in enumerate(mesh.primitives) if (ni, node.mesh, k) not in merged_keys]
+        if keep:
+            asset.meshes.append(Mesh(mesh.name, keep, list(mesh.weights) if mesh.weights else None, mesh.target_names, dict(mesh.extras), dict(mesh.extensions)))
+            node.mesh = len(asset.meshes) - 1
+            continue
+        node.mesh, node.skin, node.weights = None, None, None
+        if not node.children and node.camera is None and ni not in needed:
+            remove.add(ni)
+    _remove_nodes(asset, remove)
+    return len(remove)
 
 
 def _remove_nodes(asset: Asset, remove: set[int]) -> None:
@@ -260,6 +989,7 @@ def _remove_nodes(asset: Asset, remove: set[int]) -> None:
 
 
 def _prune_skins(asset: Asset) -> None:
+    """Drop skins no node uses any more (the source skins replaced by the merged one)."""
     used = sorted({n.skin for n in asset.nodes if n.skin is not None})
     remap = {old: new for new, old in enumerate(used)}
     asset.skins = [asset.skins[i] for i in used]
@@ -268,432 +998,56 @@ def _prune_skins(asset: Asset) -> None:
             n.skin = remap[n.skin]
 
 
-def _remap_weight_animations(asset: Asset, node_names: dict[int, list[str]], new_node: int, merged_names: list[str]) -> int:
-    """Move morph-weight channels of merged nodes onto the merged node (by target name).
-
-    Several channels in one animation are resampled onto the union of their key times
-    (linear interpolation; cubic-spline tangents are dropped), since a node has one
-    weights channel.
-    """
-    moved = 0
-    col = {n: i for i, n in enumerate(merged_names)}
-    for a in asset.animations:
-        chans = [c for c in a.channels if c.path == "weights" and c.node in node_names]
-        if not chans:
-            continue
-        times = np.unique(np.concatenate([a.samplers[c.sampler].input.reshape(-1) for c in chans]))
-        out = np.zeros((len(times), len(merged_names)), np.float32)
-        interp = "LINEAR"
-        for c in chans:
-            smp = a.samplers[c.sampler]
-            names = node_names[c.node]
-            k = len(names)
-            t = smp.input.reshape(-1)
-            vals = smp.output.reshape(-1)
-            if smp.interpolation == "CUBICSPLINE":
-                vals = vals.reshape(len(t), 3, k)[:, 1, :]
-            else:
-                vals = vals.reshape(len(t), k)
-            if smp.interpolation == "STEP":
-                interp = "STEP"
-            for j, nm in enumerate(names):
-                if smp.interpolation == "STEP":
-                    idx = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 1)
-                    out[:, col[nm]] = vals[idx, j]
-                else:
-                    out[:, col[nm]] = np.interp(times, t, vals[:, j])
-            moved += 1
-        from pipeline.gltf.asset import AnimationChannel, AnimationSampler
-
-        a.channels = [c for c in a.channels if c not in chans]
-        a.samplers.append(AnimationSampler(times.astype(np.float32), out.reshape(-1), interp))
-        a.channels.append(AnimationChannel(len(a.samplers) - 1, new_node, "weights"))
-    return moved
-
-
+# ---------------------------------------------------------------- the op
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    from pipeline.gltf.stats import totals
+    """Merge the selected sub-meshes into one draw call per render state.
 
+    Parameters
+    ----------
+    asset : Asset
+        Modified in place.
+    targets : list of SubMesh
+        The selected sub-meshes.
+    options : Options
+        The step's options.
+    ctx : OpContext
+        Unused; part of the op protocol (:mod:`pipeline.ops.base`).
+
+    Returns
+    -------
+    dict
+        The step's metrics: draw calls, materials and texture bytes before and after,
+        the merged groups, skipped parts, notes, removed nodes and atlas reports.
+    """
     before = totals(asset)
-    world = asset.world_matrices()
-    parents = asset.parents()
-    animated = _animated_nodes(asset)
-    joint_skins: dict[int, list[int]] = {}
-    for si, sk in enumerate(asset.skins):
-        for j in sk.joints:
-            joint_skins.setdefault(j, []).append(si)
-    skipped: list[dict] = []
-    notes: list[str] = []
-
-    # ---------------------------------------------------------------- classify parts
-    parts: list[_Part] = []
-    for sm in targets:
-        prim = asset.primitive(sm)
-        node = asset.nodes[sm.node]
-        if prim.mode != 4:
-            skipped.append({"part": sm.name, "reason": f"primitive mode {prim.mode} is not triangles"})
-            continue
-        mat = asset.materials[prim.material] if prim.material is not None else Material(name="default")
-        if node.skin is not None and "JOINTS_0" in prim.attributes and "WEIGHTS_0" in prim.attributes:
-            parts.append(_Part(sm, prim, mat, prim.material, "skin", skin=node.skin))
-            continue
-        anc = _ancestors(parents, sm.node)
-        joint = next((a for a in anc if a in joint_skins), None) if options.rigid_attach else None
-        chain = [sm.node] + (anc[: anc.index(joint)] if joint is not None else anc)
-        if any(c in animated for c in chain):
-            skipped.append({"part": sm.name, "reason": "its node (or a non-joint parent) is animated; baking its transform would freeze it"})
-            continue
-        if joint is not None:
-            parts.append(_Part(sm, prim, mat, prim.material, "rigid", joint=joint))
-        else:
-            parts.append(_Part(sm, prim, mat, prim.material, "static", matrix=world[sm.node]))
+    parts, skipped = classify_parts(asset, targets, options.rigid_attach)
     if not parts:
         return {"merged": 0, "skipped": skipped, "draw_calls_before": before["draw_calls"], "draw_calls_after": before["draw_calls"]}
-
-    # ---------------------------------------------------------------- one joint list
-    used_skins = sorted({p.skin for p in parts if p.mode == "skin"})
-    if not used_skins:
-        rigid_skins = sorted({joint_skins[p.joint][0] for p in parts if p.mode == "rigid"})
-        used_skins = rigid_skins[:1]
-    joints: list[int] = []
-    ibm: list[np.ndarray] = []
-    jindex: dict[int, int] = {}
-    for si in used_skins:
-        sk = asset.skins[si]
-        for k, j in enumerate(sk.joints):
-            if j not in jindex:
-                jindex[j] = len(joints)
-                joints.append(j)
-                ibm.append(np.asarray(sk.inverse_bind_matrices[k], dtype=np.float64))
-    ibm_arr = np.array(ibm) if ibm else np.zeros((0, 4, 4))
-    for p in parts:
-        if p.mode == "rigid":
-            anc = _ancestors(parents, p.sm.node)
-            j = next((a for a in anc if a in jindex), None)
-            if j is None:
-                p.mode, p.matrix, p.joint = "static", world[p.sm.node], None
-                notes.append(f"{p.sm.name}: its parent joint is not in the merged skin; merged as static")
-            else:
-                p.joint = j
-                p.matrix = np.linalg.inv(world[j] @ ibm_arr[jindex[j]]) @ world[p.sm.node]
-
-    # ---------------------------------------------------------------- bake geometry
-    for p in parts:
-        p.attrs = {k: v.copy() for k, v in p.prim.attributes.items()}
-        p.targets = [{k: v.copy() for k, v in t.items()} for t in p.prim.targets]
-        p.names = _target_names(asset, p.sm, p.prim)
-        p.triangles = p.prim.triangles().astype(np.int64)
-        if "NORMAL" not in p.attrs:
-            p.attrs["NORMAL"] = _vertex_normals(p.attrs["POSITION"].astype(np.float64), p.triangles)
-        if p.mode == "skin":
-            sk = asset.skins[p.skin]
-            lut = np.array([jindex[j] for j in sk.joints], dtype=np.int64)
-            corr = np.array([np.linalg.inv(ibm_arr[jindex[j]]) @ np.asarray(sk.inverse_bind_matrices[k]) for k, j in enumerate(sk.joints)])
-            if not np.allclose(corr, np.eye(4), atol=1e-6):
-                _blend_correction(p.attrs, p.targets, corr)
-                notes.append(f"{p.sm.name}: moved into the merged skin's bind pose")
-            for k in [k for k in p.attrs if k.startswith("JOINTS_")]:
-                p.attrs[k] = lut[np.minimum(p.attrs[k].astype(np.int64), len(lut) - 1)].astype(np.uint16)
-        else:
-            p.triangles = _bake_matrix(p.attrs, p.targets, p.triangles, p.matrix)
-            for k in [k for k in p.attrs if k.startswith(("JOINTS_", "WEIGHTS_"))]:
-                del p.attrs[k]
-            if p.mode == "rigid":
-                n = len(p.attrs["POSITION"])
-                jt = np.zeros((n, 4), np.uint16)
-                jt[:, 0] = jindex[p.joint]
-                wt = np.zeros((n, 4), np.float32)
-                wt[:, 0] = 1.0
-                p.attrs["JOINTS_0"], p.attrs["WEIGHTS_0"] = jt, wt
-
-    # ---------------------------------------------------------------- groups
-    groups: dict[tuple, list[int]] = {}
-    for i, p in enumerate(parts):
-        groups.setdefault(_state_key(p, p.mode != "static", not options.atlas, options.alpha_double_sided), []).append(i)
-
-    # ---------------------------------------------------------------- atlases
-    # one atlas per alpha mode: at deep mips a chart's texels average with its
-    # neighbours', and an opaque neighbour's alpha would make a blended cornea opaque
-    atlases: dict[tuple, tuple[atl.Atlas, list[int], dict[str, int]]] = {}
-    if options.atlas:
-        opt = atl.AtlasOptions(
-            options.max_atlas_size,
-            options.padding,
-            options.min_density,
-            options.square_atlas,
-            options.box_max_tiles,
-            repeat_priority=options.repeat_priority,
-            mip_padding=options.mip_padding,
-            mip_align=options.mip_align,
-            overdense=options.overdense,
-        )
-        by_alpha: dict[tuple, list[int]] = {}
-        for key, idxs in groups.items():
-            by_alpha.setdefault(_atlas_key(key), []).extend(idxs)
-        for akey, idxs in by_alpha.items():
-            idxs = sorted(idxs)
-            aparts = []
-            for i in idxs:
-                p = parts[i]
-                uvs = {int(k.split("_")[1]): p.attrs[k] for k in p.attrs if k.startswith("TEXCOORD_")}
-                aparts.append(atl.AtlasPart(p.sm.name, p.material, p.material_index, p.triangles, p.attrs["POSITION"], uvs))
-            try:
-                atlas = atl.build_atlas(asset, aparts, opt)
-            except atl.AtlasError as e:
-                raise OpError(f"merge: {e}") from None
-            needs_tangent = "normalTexture" in atlas.images
-            for i, lay in zip(idxs, atlas.layouts):
-                p = parts[i]
-                if needs_tangent and "TANGENT" not in p.attrs and "normalTexture" in p.material.texture_refs():
-                    # tangents from the part's own UVs: its normal map's frame survives the remap
-                    uvk = f"TEXCOORD_{atl.ref_tex_coord(p.material.normal_texture)}"
-                    if uvk in p.attrs:
-                        p.attrs["TANGENT"] = _tangents(p.attrs["POSITION"], p.attrs["NORMAL"], p.attrs[uvk], p.triangles)
-                vm = lay.vmap
-                if lay.method == "unwrap" or len(vm) != len(p.attrs["POSITION"]):  # re-charted or seam-split
-                    p.attrs = {k: v[vm] for k, v in p.attrs.items()}
-                    p.targets = [{k: v[vm] for k, v in t.items()} for t in p.targets]
-                    p.triangles = lay.triangles
-                for k in [k for k in p.attrs if k.startswith("TEXCOORD_")]:
-                    del p.attrs[k]
-                if lay.method != "factors":
-                    p.attrs["TEXCOORD_0"] = lay.uv
-            label = options.mesh_name if akey[0] == "OPAQUE" else f"{options.mesh_name}_{akey[0].lower()}"
-            tex = _add_atlas_textures(asset, atlas, opaque_only=akey[0] == "OPAQUE", name=label)
-            atlases[akey] = (atlas, idxs, tex)
-
-    # ---------------------------------------------------------------- build primitives
-    new_materials: dict[tuple, int] = {}
-    skinned_prims: list[tuple[tuple, Primitive, list[int]]] = []
-    static_prims: list[tuple[tuple, Primitive, list[int]]] = []
-    for key, idxs in groups.items():
-        gparts = [parts[i] for i in idxs]
-        prim = _concat(gparts)
-        if atlases:
-            atlas, _, tex = atlases[_atlas_key(key)]
-            prim.material = _group_material(asset, key, gparts, atlas, tex, new_materials, options.mesh_name)
-        else:
-            prim.material = gparts[0].material_index
-        (skinned_prims if key[3] else static_prims).append((key, prim, idxs))
-
-    new_nodes: list[int] = []
-    merged_info = []
-    node_names_of_mesh: dict[int, list[str]] = {}
-    for prims, skinned in ((skinned_prims, True), (static_prims, False)):
-        if not prims:
-            continue
-        names: list[str] = []
-        for _, _, idxs in prims:
-            for i in idxs:
-                for nm in parts[i].names:
-                    if nm not in names:
-                        names.append(nm)
-        weights = [0.0] * len(names)
-        for _, _, idxs in prims:
-            for i in idxs:
-                for nm, w in zip(parts[i].names, _default_weights(asset, parts[i].sm, len(parts[i].names))):
-                    if w != 0.0:
-                        weights[names.index(nm)] = w
-        out_prims = []
-        for key, prim, idxs in prims:
-            prim.targets = _merge_targets([parts[i] for i in idxs], names)
-            out_prims.append(prim)
-            merged_info.append(
-                {
-                    "render_state": {"alpha_mode": key[0], "alpha_cutoff": key[1], "double_sided": key[2], "skinned": key[3]},
-                    "parts": [parts[i].sm.name for i in idxs],
-                    "triangles": prim.triangle_count,
-                    "vertices": prim.vertex_count,
-                }
-            )
-        mesh_name = options.mesh_name if skinned else f"{options.mesh_name}_static"
-        asset.meshes.append(Mesh(mesh_name, out_prims, weights=weights if names else None, target_names=names or None))
-        node = Node(name=mesh_name, mesh=len(asset.meshes) - 1)
-        if skinned:
-            node.skin = _merged_skin(asset, used_skins, joints, ibm_arr)
-        asset.nodes.append(node)
-        ni = len(asset.nodes) - 1
-        new_nodes.append(ni)
-        if asset.scenes:
-            asset.scenes[asset.scene or 0].setdefault("nodes", []).append(ni)
-        node_names = {}
-        for _, _, idxs in prims:
-            for i in idxs:
-                node_names[parts[i].sm.node] = _target_names(asset, parts[i].sm, parts[i].prim)
-        node_names_of_mesh[ni] = names
-        if names:
-            _remap_weight_animations(asset, {n: v for n, v in node_names.items() if v}, ni, names)
-
-    # ---------------------------------------------------------------- old nodes
-    merged_keys = {p.sm.key for p in parts}
-    touched = sorted({p.sm.node for p in parts})
-    skeleton_nodes = {sk.skeleton for sk in asset.skins if sk.skeleton is not None}
-    channel_nodes = {c.node for a in asset.animations for c in a.channels}
-    remove = set()
-    for ni in touched:
-        node = asset.nodes[ni]
-        mesh = asset.meshes[node.mesh]
-        keep = [pr for k, pr in enumerate(mesh.primitives) if (ni, node.mesh, k) not in merged_keys]
-        if keep:
-            asset.meshes.append(Mesh(mesh.name, keep, list(mesh.weights) if mesh.weights else None, mesh.target_names, dict(mesh.extras), dict(mesh.extensions)))
-            node.mesh = len(asset.meshes) - 1
-            continue
-        node.mesh, node.skin, node.weights = None, None, None
-        if not node.children and ni not in joint_skins and ni not in skeleton_nodes and node.camera is None and ni not in channel_nodes:
-            remove.add(ni)
-    from pipeline.mesh.prune import prune
-
-    _remove_nodes(asset, remove)
+    jl = merged_joints(asset, parts)
+    notes = attach_rigid_parts(asset, parts, jl)
+    notes += bake_parts(asset, parts, jl)
+    groups = group_parts(parts, by_material=not options.atlas, alpha_double_sided=options.alpha_double_sided)
+    atlases = build_atlases(asset, parts, groups, options)
+    prims = build_primitives(asset, parts, groups, atlases, options.mesh_name)
+    info = add_merged_meshes(asset, parts, prims, jl, options.mesh_name)
+    removed = retire_merged_nodes(asset, parts)
     _prune_skins(asset)
     prune(asset)
     after = totals(asset)
-    metrics = {
-        "merged": len(parts),
-        "draw_calls_before": before["draw_calls"],
-        "draw_calls_after": after["draw_calls"],
-        "materials_before": before["materials"],
-        "materials_after": after["materials"],
-        "texture_bytes_before": before["texture_bytes"],
-        "texture_bytes_after": after["texture_bytes"],
-        "groups": merged_info,
-        "skipped": skipped,
-        "notes": notes,
-        "nodes_removed": len(remove),
-    }
-    if atlases:
-        metrics["atlases"] = [
-            {"alpha_mode": k[0], "width": at.width, "height": at.height, "density_scale": round(float(at.scale), 4), "repeat_density_scale": None if at.repeat_scale is None else round(float(at.repeat_scale), 4), "slots": sorted(at.images), "slot_sizes": {k2: list(v) for k2, v in sorted(at.sizes.items())}} for k, (at, _, _) in atlases.items()
-        ]
-        metrics["texel_density"] = [r for at, _, _ in atlases.values() for r in at.report]
+    metrics = {"merged": len(parts)}
+    metrics.update({f"{k}_{when}": t[k] for k in ("draw_calls", "materials", "texture_bytes") for when, t in (("before", before), ("after", after))})
+    metrics.update({"groups": info, "skipped": skipped, "notes": notes, "nodes_removed": removed})
+    metrics.update(_atlas_metrics(atlases))
     return metrics
 
 
-def _merged_skin(asset: Asset, used_skins: list[int], joints: list[int], ibm: np.ndarray) -> int:
-    if len(used_skins) == 1 and asset.skins[used_skins[0]].joints == joints:
-        return used_skins[0]
-    skels = {asset.skins[s].skeleton for s in used_skins}
-    asset.skins.append(Skin(joints=list(joints), inverse_bind_matrices=ibm.copy(), skeleton=skels.pop() if len(skels) == 1 else None, name="merged"))
-    return len(asset.skins) - 1
-
-
-def _concat(gparts: list[_Part]) -> Primitive:
-    """One primitive from parts' baked attributes; attributes some parts lack are filled."""
-    names = set().union(*[p.attrs for p in gparts])
-    attrs: dict[str, np.ndarray] = {}
-    for k in sorted(names):
-        have = [p for p in gparts if k in p.attrs]
-        if len(have) < len(gparts) and not (k.startswith(("JOINTS_", "WEIGHTS_", "COLOR_", "TANGENT"))):
-            continue  # a custom attribute only some parts have cannot be made up
-        width = max(p.attrs[k].shape[1] if p.attrs[k].ndim > 1 else 1 for p in have)
-        cols = []
-        for p in gparts:
-            n = len(p.attrs["POSITION"])
-            if k in p.attrs:
-                a = p.attrs[k].reshape(n, -1)
-                if a.shape[1] < width:  # RGB colour next to RGBA
-                    a = np.concatenate([a, np.ones((n, width - a.shape[1]), a.dtype)], axis=1)
-                cols.append(a)
-            elif k.startswith("COLOR_"):
-                cols.append(np.ones((n, width), np.float32))
-            elif k == "TANGENT":
-                cols.append(np.tile(np.array([[1, 0, 0, 1]], np.float32)[:, :width], (n, 1)))
-            else:
-                cols.append(np.zeros((n, width), have[0].attrs[k].dtype))
-        attrs[k] = np.ascontiguousarray(np.concatenate(cols, axis=0))
-    tris = []
-    off = 0
-    sources = []
-    first = 0
-    for p in gparts:
-        tris.append(p.triangles + off)
-        off += len(p.attrs["POSITION"])
-        # what was merged, so part budgets (e.g. the head region) still measure afterwards
-        nested = p.prim.extras.get("merged_from") if p.prim is not None else None
-        if nested:  # merging an already merged primitive: keep its original parts
-            for src in nested:
-                sources.append({**src, "first_triangle": int(first + src.get("first_triangle", 0))})
-            first += len(p.triangles)
-            continue
-        sources.append({"name": p.sm.name, "node_path": p.sm.node_path, "first_triangle": int(first), "triangles": int(len(p.triangles))})
-        first += len(p.triangles)
-    prim = Primitive(attributes=attrs, indices=np.concatenate(tris).reshape(-1).astype(np.uint32))
-    prim.extras["merged_from"] = sources
-    return prim
-
-
-def _merge_targets(gparts: list[_Part], names: list[str]) -> list[dict[str, np.ndarray]]:
-    """Targets by name over the parts (zeros where a part lacks one)."""
-    if not names:
-        return []
-    kinds = sorted({k for p in gparts for t in p.targets for k in t} & {"POSITION", "NORMAL", "TANGENT"}) or ["POSITION"]
-    out = []
-    for nm in names:
-        tg = {}
-        for k in kinds:
-            cols = []
-            for p in gparts:
-                n = len(p.attrs["POSITION"])
-                if nm in p.names and k in p.targets[p.names.index(nm)]:
-                    cols.append(p.targets[p.names.index(nm)][k][:, :3].astype(np.float32))
-                else:
-                    cols.append(np.zeros((n, 3), np.float32))
-            tg[k] = np.concatenate(cols, axis=0)
-        out.append(tg)
-    return out
-
-
-def _add_atlas_textures(asset: Asset, atlas: atl.Atlas, opaque_only: bool, name: str) -> dict[str, int]:
-    """Encode the atlas images once and return slot -> texture index (ORM shares one image)."""
-    from pipeline.texture.images import encode_png
-
-    images = dict(atlas.images)
-    out: dict[str, int] = {}
-    if not images:
-        return out
-    asset.samplers.append(Sampler(mag_filter=9729, min_filter=9987, wrap_s=atl.CLAMP, wrap_t=atl.CLAMP, name=f"{name}_atlas"))
-    smp = len(asset.samplers) - 1
-    if "occlusionTexture" in images and "metallicRoughnessTexture" in images and images["occlusionTexture"].shape == images["metallicRoughnessTexture"].shape:
-        orm = images.pop("metallicRoughnessTexture").copy()
-        orm[..., 0] = images.pop("occlusionTexture")[..., 0]
-        images["orm"] = orm
-    for slot in sorted(images):
-        img = images[slot]
-        keep_alpha = slot == "baseColorTexture" and not opaque_only
-        data = encode_png(img if keep_alpha else img[..., :3])
-        label = {"baseColorTexture": "basecolor", "metallicRoughnessTexture": "metallic_roughness", "normalTexture": "normal", "occlusionTexture": "occlusion", "emissiveTexture": "emissive", "orm": "orm"}[slot]
-        asset.images.append(Image(data=data, mime_type="image/png", name=f"{name}_{label}"))
-        asset.textures.append(Texture(source=len(asset.images) - 1, sampler=smp, name=f"{name}_{label}"))
-        ti = len(asset.textures) - 1
-        if slot == "orm":
-            out["metallicRoughnessTexture"] = out["occlusionTexture"] = ti
-        else:
-            out[slot] = ti
-    return out
-
-
-def _group_material(asset: Asset, key: tuple, gparts: list[_Part], atlas: atl.Atlas, tex: dict[str, int], cache: dict, name: str) -> int:
-    alpha, cutoff, ds = key[0], key[1], key[2]
-    mkey = (alpha, cutoff, ds, key[4])
-    if mkey in cache:
-        return cache[mkey]
-    f = atlas.factors
-    ext = copy.deepcopy(gparts[0].material.extensions)
-    m = Material(
-        name=f"{name}_{alpha.lower()}{'' if cutoff is None else f'_{cutoff:g}'}{'_2s' if ds else ''}",
-        base_color_factor=tuple(float(x) for x in f["base_color_factor"]),
-        base_color_texture=TextureRef(tex["baseColorTexture"]) if "baseColorTexture" in tex else None,
-        metallic_factor=float(f["metallic_factor"]),
-        roughness_factor=float(f["roughness_factor"]),
-        metallic_roughness_texture=TextureRef(tex["metallicRoughnessTexture"]) if "metallicRoughnessTexture" in tex else None,
-        normal_texture=TextureRef(tex["normalTexture"]) if "normalTexture" in tex else None,
-        occlusion_texture=TextureRef(tex["occlusionTexture"]) if "occlusionTexture" in tex else None,
-        emissive_texture=TextureRef(tex["emissiveTexture"]) if "emissiveTexture" in tex else None,
-        emissive_factor=tuple(float(x) for x in f["emissive_factor"]),
-        alpha_mode=alpha,
-        alpha_cutoff=float(cutoff) if cutoff is not None else 0.5,
-        double_sided=ds,
-        extensions=ext,
-    )
-    asset.materials.append(m)
-    cache[mkey] = len(asset.materials) - 1
-    return cache[mkey]
+def _atlas_metrics(atlases: dict[tuple, tuple[atl.Atlas, dict[str, int]]]) -> dict:
+    """Size, density and slots of each atlas, and the per-part texel-density report (empty without atlas)."""
+    if not atlases:
+        return {}
+    rows = []
+    for k, (at, _) in atlases.items():
+        repeat = None if at.repeat_scale is None else round(float(at.repeat_scale), 4)
+        slot_sizes = {slot: list(v) for slot, v in sorted(at.sizes.items())}
+        rows.append({"alpha_mode": k[0], "width": at.width, "height": at.height, "density_scale": round(float(at.scale), 4), "repeat_density_scale": repeat, "slots": sorted(at.images), "slot_sizes": slot_sizes})
+    return {"atlases": rows, "texel_density": [r for at, _ in atlases.values() for r in at.report]}
