@@ -32,7 +32,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from pipeline.anim.posespec import morph_names, resolve_pose_spec
 from pipeline.gltf.asset import Asset
+from pipeline.render import TIMING_FRAMES, render_views, time_rig
+from pipeline.render.cameras import SUPERSAMPLE, VALIDATION_SIZE, avatar_frame, view_camera
 from pipeline.render.cameras import VIEWS as _VIEWS
+from pipeline.render.imgdiff import DEFAULT_FAIL, DEFAULT_FAILPERCENT, compare_images, diff_image, flip_map, region_masks
+from pipeline.render.rigs import DEFAULT_RIG, RIG_NAMES, RIGS
+from pipeline.texture.images import write_rgba
 
 REGIONS = ("image", "eyes", "mouth")
 
@@ -42,8 +47,12 @@ class Threshold(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    fail: float = Field(0.016, ge=0, le=1, description="Per-channel difference (0-1) above which a pixel fails, as idiff -fail. Default 0.016 (Blender's render tests).")
-    failpercent: float = Field(1.0, ge=0, le=100, description="Percent of the region's pixels allowed to fail, as idiff -failpercent. Default 1.")
+    fail: float = Field(
+        DEFAULT_FAIL, ge=0, le=1, description=f"Per-channel difference (0-1) above which a pixel fails, as idiff -fail. Default {DEFAULT_FAIL:g} (Blender's render tests)."
+    )
+    failpercent: float = Field(
+        DEFAULT_FAILPERCENT, ge=0, le=100, description=f"Percent of the region's pixels allowed to fail, as idiff -failpercent. Default {DEFAULT_FAILPERCENT:g}."
+    )
     hardfail: float | None = Field(None, ge=0, le=1, description="Fail if any pixel differs by more than this (0-1), as idiff -hardfail. Default off.")
     flip_max: float | None = Field(0.05, ge=0, le=1, description="Fail if the region's mean FLIP error (0-1) exceeds this. Default 0.05; null turns it off.")
 
@@ -68,9 +77,9 @@ class ValidationOptions(BaseModel):
         default_factory=lambda: ["face", "upper_body", "profile_left", "three_quarter"],
         description=f"Named views to render: {', '.join(_VIEWS)}. Default face, upper_body, profile_left, three_quarter.",
     )
-    rig: Literal["three_point_fill", "six_point"] = Field("three_point_fill", description="Lighting rig (paper section 4.2). Default three_point_fill.")
-    size: int = Field(256, ge=32, le=4096, description="Image edge in pixels. Default 256.")
-    supersample: int = Field(2, ge=1, le=4, description="Render at size x N and box-filter down (anti-aliasing). Default 2.")
+    rig: Literal[RIG_NAMES] = Field(DEFAULT_RIG, description=f"Lighting rig (paper section 4.2). Default {DEFAULT_RIG}.")
+    size: int = Field(VALIDATION_SIZE, ge=32, le=4096, description=f"Image edge in pixels. Default {VALIDATION_SIZE}.")
+    supersample: int = Field(SUPERSAMPLE, ge=1, le=4, description=f"Render at size x N and box-filter down (anti-aliasing). Default {SUPERSAMPLE}.")
     poses: list[str] = Field(
         default_factory=lambda: ["rest"],
         description="Poses: 'rest' (the bind pose), morph weights 'blink_L=1,blink_R=1', or named sign poses 'THINK@0.5'. Default ['rest'].",
@@ -89,7 +98,7 @@ class ValidationOptions(BaseModel):
         description="Overrides keyed 'view', 'view.region' or '*.region' (most specific wins), e.g. \"face.eyes\".",
     )
     time_rigs: bool = Field(True, description="Measure every rig's median ms per frame on the input (validation/rig_timings.json). Default true.")
-    timing_frames: int = Field(5, ge=1, le=100, description="Frames timed per rig. Default 5.")
+    timing_frames: int = Field(TIMING_FRAMES, ge=1, le=100, description=f"Frames timed per rig. Default {TIMING_FRAMES}.")
 
     @field_validator("views")
     @classmethod
@@ -135,12 +144,6 @@ def run_validation(source: Asset, output: Asset, options: ValidationOptions, out
     ``threshold`` and ``images`` (``before``/``after``/``diff`` paths relative to
     ``out_dir``).  Rows are in pose, view, region order.
     """
-    from pipeline.render import render_views, time_rig
-    from pipeline.render.cameras import avatar_frame, view_camera
-    from pipeline.render.imgdiff import compare_images, diff_image, flip_map, region_masks
-    from pipeline.render.rigs import RIGS
-    from pipeline.texture.images import write_rgba
-
     out_dir = Path(out_dir)
     vdir = out_dir / "validation"
     vdir.mkdir(parents=True, exist_ok=True)

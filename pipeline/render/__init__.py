@@ -16,10 +16,18 @@ import time
 
 import numpy as np
 
-from pipeline.render.cameras import VIEWS, AvatarFrame, CameraSpec, avatar_frame, view_camera
-from pipeline.render.rigs import RIGS
+from pipeline.render.backend import downsample, offscreen, pyrender_module
+from pipeline.render.cameras import RENDER_SIZE, SUPERSAMPLE, VALIDATION_SIZE, VIEWS, AvatarFrame, CameraSpec, avatar_frame, view_camera
+from pipeline.render.rigs import DEFAULT_RIG, RIG_NAMES, RIGS, make_lights
+from pipeline.render.scene import build_scene
 
-__all__ = ["VIEWS", "RIGS", "render_asset", "render_views", "time_rig", "AvatarFrame", "CameraSpec", "avatar_frame", "view_camera"]
+__all__ = [
+    "VIEWS", "RIGS", "RIG_NAMES", "DEFAULT_RIG", "RENDER_SIZE", "VALIDATION_SIZE", "SUPERSAMPLE", "TIMING_FRAMES",
+    "render_asset", "render_views", "time_rig", "AvatarFrame", "CameraSpec", "avatar_frame", "view_camera",
+]
+
+TIMING_FRAMES = 5
+"""Frames :func:`time_rig` times per rig by default (and ``[validation]`` ``timing_frames``)."""
 
 
 def _pose(asset, world, local):
@@ -57,17 +65,12 @@ class _Stage:
     """A posed scene plus camera/light nodes that views move around."""
 
     def __init__(self, asset, world, morphs, frame: AvatarFrame):
-        from pipeline.render.scene import build_scene
-
         self.frame = frame
-        self.scene, self.mesh_nodes = build_scene(asset, world, morphs)
+        self.scene, _ = build_scene(asset, world, morphs)
         self.cam_node = None
         self.light_nodes = []
 
-    def set_view(self, cam: CameraSpec, rig: str, size: int):
-        from pipeline.render.backend import pyrender_module
-        from pipeline.render.rigs import make_lights
-
+    def set_view(self, cam: CameraSpec, rig: str):
         pyrender = pyrender_module()
         if self.cam_node is not None:
             self.scene.remove_node(self.cam_node)
@@ -80,8 +83,6 @@ class _Stage:
         return any(spec.shadows for spec in RIGS[rig])
 
     def draw(self, px: int, shadows: bool) -> np.ndarray:
-        from pipeline.render.backend import offscreen, pyrender_module
-
         pyrender = pyrender_module()
         flags = pyrender.RenderFlags.SHADOWS_DIRECTIONAL if shadows else pyrender.RenderFlags.NONE
         color, _ = offscreen(px, px).render(self.scene, flags=flags)
@@ -91,8 +92,8 @@ class _Stage:
 def render_views(
     asset,
     views=("face",),
-    rig: str = "three_point_fill",
-    size: int = 512,
+    rig: str = DEFAULT_RIG,
+    size: int = RENDER_SIZE,
     supersample: int = 1,
     world=None,
     morphs=None,
@@ -104,8 +105,6 @@ def render_views(
     ``frame`` fixes the cameras and lights: pass the *source* avatar's frame when
     rendering an output so that both are seen through identical cameras.
     """
-    from pipeline.render.backend import downsample
-
     views = [views] if isinstance(views, str) else list(views)
     _check(views, rig, size, supersample)
     world = _pose(asset, world, local)
@@ -114,7 +113,7 @@ def render_views(
     stage = _Stage(asset, world, morphs, frame)
     out = {}
     for v in views:
-        shadows = stage.set_view(view_camera(frame, v), rig, size)
+        shadows = stage.set_view(view_camera(frame, v), rig)
         out[v] = downsample(stage.draw(int(size) * int(supersample), shadows), int(supersample))
     return out
 
@@ -122,8 +121,8 @@ def render_views(
 def render_asset(
     asset,
     view: str = "face",
-    rig: str = "three_point_fill",
-    size: int = 512,
+    rig: str = DEFAULT_RIG,
+    size: int = RENDER_SIZE,
     supersample: int = 1,
     world=None,
     morphs=None,
@@ -153,7 +152,7 @@ def render_asset(
     return render_views(asset, [view], rig, size, supersample, world, morphs, local, frame)[view]
 
 
-def time_rig(asset, rig: str, view: str = "upper_body", size: int = 256, frames: int = 5, world=None, frame=None) -> dict:
+def time_rig(asset, rig: str, view: str = "upper_body", size: int = VALIDATION_SIZE, frames: int = TIMING_FRAMES, world=None, frame=None) -> dict:
     """Median wall time per frame of a rig on a built scene (scene upload excluded).
 
     The first frame (shader compilation, texture upload) is drawn and discarded so the
@@ -163,7 +162,7 @@ def time_rig(asset, rig: str, view: str = "upper_body", size: int = 256, frames:
     world = _pose(asset, world, None)
     frame = frame or avatar_frame(asset, world)
     stage = _Stage(asset, world, None, frame)
-    shadows = stage.set_view(view_camera(frame, view), rig, size)
+    shadows = stage.set_view(view_camera(frame, view), rig)
     stage.draw(size, shadows)
     times = []
     for _ in range(max(1, frames)):

@@ -140,13 +140,6 @@ def offscreen(width: int, height: int):
     return r
 
 
-def release() -> None:
-    """Free the GL context (tests and long-running hosts may call it; rendering recreates it)."""
-    r = _STATE.pop("renderer", None)
-    if r is not None:
-        r.delete()
-
-
 def downsample(img: np.ndarray, factor: int) -> np.ndarray:
     """Box-filter an ``(H*f, W*f, C)`` uint8 image by ``factor`` (supersampling resolve)."""
     if factor <= 1:

@@ -21,8 +21,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.gltf.asset import Asset
+from pipeline.render.scene import posed_vertices
 
 VIEWS = ("face", "upper_body", "profile_left", "profile_right", "back", "three_quarter", "full")
+
+# Default image sizes, defined only here.  Two on purpose: an ad-hoc render is looked at
+# by a person, a validation render is diffed many times per recipe run.
+RENDER_SIZE = 512
+"""Image edge in pixels of an ad-hoc render (:func:`pipeline.render.render_asset`,
+:func:`~pipeline.render.render_views`, the ``render`` command): at 512 px a face
+close-up shows single eyelashes and the lip line."""
+VALIDATION_SIZE = 256
+"""Image edge in pixels of a recipe's ``[validation]`` renders and of rig timings
+(:func:`pipeline.render.time_rig`).  Smaller than :data:`RENDER_SIZE` because validation
+renders every view and pose twice (input and output) at ``SUPERSAMPLE**2`` the pixels, and
+because the recipes' thresholds were set on 256 px images (how many pixels fail depends on
+the resolution): changing it changes every recipe's validation results."""
+SUPERSAMPLE = 2
+"""Supersampling of the ``render`` command and of ``[validation]``: render at ``size x 2``
+and box-filter down, so edges are anti-aliased and a diff does not score jaggies."""
 
 _LEFT_EYE = re.compile(r"^(j_adj_l_faceeye|lefteye|left_eye|eye[._ -]?l|l[._ -]?eye|eyeleft|eye_left)$", re.I)
 _RIGHT_EYE = re.compile(r"^(j_adj_r_faceeye|righteye|right_eye|eye[._ -]?r|r[._ -]?eye|eyeright|eye_right)$", re.I)
@@ -112,8 +129,6 @@ def _named_nodes(asset: Asset, pattern: re.Pattern) -> list[int]:
 
 def avatar_frame(asset: Asset, world: np.ndarray | None = None, morphs: dict[str, float] | None = None) -> AvatarFrame:
     """Find the landmarks of ``asset`` posed by ``world`` (rest pose when ``None``)."""
-    from pipeline.render.scene import posed_vertices
-
     if world is None:
         world = asset.world_matrices()
     up = np.array([0.0, 1.0, 0.0])

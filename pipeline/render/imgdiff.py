@@ -20,19 +20,23 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import OpenImageIO as oiio
+
+from pipeline.render.cameras import region_visible
+from pipeline.texture.images import read_rgba
 
 PSNR_CAP = 100.0
 """dB reported for identical images (true PSNR is infinite; JSON has no infinity)."""
 
 DEFAULT_FAIL = 0.016
+"""Per-channel difference (0-1) above which a pixel fails: idiff ``-fail`` as Blender's render tests use it."""
 DEFAULT_FAILPERCENT = 1.0
+"""Percent of pixels allowed to fail: idiff ``-failpercent`` as Blender's render tests use it."""
 
 
 def as_float_rgb(img) -> np.ndarray:
     """An image (array or file path) as ``(H, W, 3)`` float32 in [0, 1]."""
     if isinstance(img, (str, Path)):
-        from pipeline.texture.images import read_rgba
-
         img = read_rgba(img)
     a = np.asarray(img)
     if a.ndim == 2:
@@ -49,15 +53,11 @@ def as_float_rgb(img) -> np.ndarray:
 
 
 def _buf(a: np.ndarray):
-    import OpenImageIO as oiio
-
     return oiio.ImageBuf(np.ascontiguousarray(a, dtype=np.float32))
 
 
 def flip_map(a, b) -> np.ndarray:
     """Per-pixel LDR FLIP error ``(H, W)`` in [0, 1] of ``b`` against reference ``a``."""
-    import OpenImageIO as oiio
-
     fa, fb = as_float_rgb(a), as_float_rgb(b)
     _same_shape(fa, fb)
     out = oiio.ImageBufAlgo.FLIP_diff(_buf(fa), _buf(fb), hdr=0)
@@ -105,8 +105,6 @@ def compare_images(
         ``flip_mean``, ``psnr`` (dB, capped at :data:`PSNR_CAP`), ``rmse``, ``mean_error``,
         ``max_error``, ``failed_pixels``, ``failed_pixel_pct``, ``pixels`` and ``passed``.
     """
-    import OpenImageIO as oiio
-
     fa, fb = as_float_rgb(a), as_float_rgb(b)
     _same_shape(fa, fb)
     n = fa.shape[0] * fa.shape[1]
@@ -187,8 +185,6 @@ def region_masks(frame, cam, size: int) -> dict[str, np.ndarray]:
     lashes and brows (the eyes' non-manual signals); the mouth ellipse covers lips,
     teeth and tongue.  Views from behind get no regions (they would score hair).
     """
-    from pipeline.render.cameras import region_visible
-
     if not region_visible(frame, cam):
         return {}
     ipd = frame.ipd

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.render.backend import pyrender_module
 from pipeline.render.cameras import CameraSpec, look_at
 
 
@@ -59,9 +60,10 @@ RIGS: dict[str, list[LightSpec]] = {
 }
 
 
-def rig_lights(rig: str) -> list[LightSpec]:
-    """The light list of a named rig (``KeyError`` for unknown names)."""
-    return RIGS[rig]
+DEFAULT_RIG = "three_point_fill"
+"""The rig renders, the `render` command and `[validation]` use unless told otherwise."""
+RIG_NAMES: tuple[str, ...] = (DEFAULT_RIG, *(k for k in RIGS if k != DEFAULT_RIG))
+"""Names of :data:`RIGS`, the default first (the order choices are listed in)."""
 
 
 def light_poses(rig: str, cam: CameraSpec) -> list[tuple[LightSpec, np.ndarray]]:
@@ -79,8 +81,6 @@ def light_poses(rig: str, cam: CameraSpec) -> list[tuple[LightSpec, np.ndarray]]
 
 def make_lights(rig: str, cam: CameraSpec):
     """pyrender light objects with poses, ready to add to a scene."""
-    from pipeline.render.backend import pyrender_module
-
     pyrender = pyrender_module()
     out = []
     for spec, pose in light_poses(rig, cam):

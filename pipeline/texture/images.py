@@ -11,6 +11,8 @@ from __future__ import annotations
 import io
 
 import numpy as np
+import OpenImageIO as oiio
+from PIL import Image as _PIL
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
@@ -26,8 +28,6 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
 
 def decode_rgba(data: bytes) -> np.ndarray:
     """Decode PNG/JPEG bytes to an ``(h, w, 4)`` float32 array in [0, 1]."""
-    from PIL import Image as _PIL
-
     with _PIL.open(io.BytesIO(data)) as im:
         if im.mode in ("I;16", "I;16B", "I"):
             arr = np.asarray(im, dtype=np.float32) / 65535.0
@@ -39,8 +39,6 @@ def decode_rgba(data: bytes) -> np.ndarray:
 
 def encode_png(rgba: np.ndarray) -> bytes:
     """Encode an ``(h, w, 3|4)`` float [0, 1] or uint8 array as PNG bytes (deterministic)."""
-    from PIL import Image as _PIL
-
     arr = np.asarray(rgba)
     if arr.dtype != np.uint8:
         arr = np.clip(np.rint(arr * 255.0), 0, 255).astype(np.uint8)
@@ -52,8 +50,6 @@ def encode_png(rgba: np.ndarray) -> bytes:
 
 def write_rgba(path, rgba: np.ndarray) -> None:
     """Write an image file with OpenImageIO (8-bit), e.g. baked card maps or renders."""
-    import OpenImageIO as oiio
-
     arr = np.asarray(rgba)
     if arr.dtype != np.uint8:
         arr = np.clip(np.rint(arr * 255.0), 0, 255).astype(np.uint8)
@@ -69,8 +65,6 @@ def write_rgba(path, rgba: np.ndarray) -> None:
 
 def read_rgba(path) -> np.ndarray:
     """Read an image file with OpenImageIO as ``(h, w, 4)`` float32 in [0, 1]."""
-    import OpenImageIO as oiio
-
     buf = oiio.ImageBuf(str(path))
     if buf.has_error:
         raise OSError(f"{path}: {buf.geterror()}")

@@ -143,7 +143,7 @@ def test_rigs_light_counts_and_shadow_casters(skinned_asset):
 
     frame = avatar_frame(skinned_asset)
     stage = _Stage(skinned_asset, skinned_asset.world_matrices(), None, frame)
-    stage.set_view(view_camera(frame, "face"), "three_point_fill", 32)
+    stage.set_view(view_camera(frame, "face"), "three_point_fill")
     assert len(stage.scene.directional_light_nodes) == 1 and len(stage.scene.point_light_nodes) == 3
     a = render_asset(skinned_asset, "upper_body", rig="three_point_fill", size=48)
     b = render_asset(skinned_asset, "upper_body", rig="six_point", size=48)
