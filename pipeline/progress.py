@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from contextlib import contextmanager
 
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
 
 @contextmanager
 def step_progress(label: str, enabled: bool = True):
@@ -12,8 +14,6 @@ def step_progress(label: str, enabled: bool = True):
     if not enabled or not sys.stderr.isatty():
         yield lambda f, t="": None
         return
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"), TimeElapsedColumn(), transient=True) as prog:
         task = prog.add_task(label, total=1.0, info="")
 

@@ -10,6 +10,7 @@ which is how the paper states its head-region goal (under 30% of all polygons).
 
 from __future__ import annotations
 
+import difflib
 from typing import Any
 from xml.sax.saxutils import escape
 
@@ -108,8 +109,6 @@ def resolve(spec: BudgetSpec, source: str = "recipe") -> tuple[dict, dict[str, P
     parts: dict[str, PartBudget] = {}
     if spec.preset:
         if spec.preset not in PRESETS:
-            import difflib
-
             close = difflib.get_close_matches(spec.preset, PRESETS, n=3)
             raise InputError(source, "budget.preset", f"unknown preset {spec.preset!r}; known: {', '.join(PRESETS)}" + (f" (did you mean {close[0]}?)" if close else ""))
         p = dict(PRESETS[spec.preset])

@@ -17,9 +17,9 @@ op name, as glTF-Transform does (``decimate: ...``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -45,17 +45,12 @@ class OpError(Exception):
 
 @dataclass
 class OpContext:
-    """What an op may need beyond the asset: folders, the recipe, report attachments."""
+    """What an op may need beyond the asset: where to write images, the seed, progress."""
 
-    recipe_path: Path | None = None
+    # folder for the images an op writes for the report (the runner copies all of it)
     out_dir: Path | None = None
     seed: int = 0
-    # files written into out_dir for the report (relative names), by the op
-    attachments: list[str] = field(default_factory=list)
-    # the asset before any step ran (for ops comparing against the source)
-    source: Any = None
     progress: Callable[[float, str], None] | None = None
-    recipe: Any = None
 
     def report_progress(self, fraction: float, text: str = "") -> None:
         if self.progress is not None:

@@ -339,7 +339,6 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
             name = f"cards_{_safe(sm.name)}.png"
             ctx.out_dir.mkdir(parents=True, exist_ok=True)
             write_rgba(ctx.out_dir / name, rgba)
-            ctx.attachments.append(name)
             m["texture_file"] = name
         per.append(m)
     pruned = prune(asset)

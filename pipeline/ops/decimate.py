@@ -21,6 +21,9 @@ from pipeline.ops.base import OpContext, OpError, StepOptions
 
 NAME = "decimate"
 
+Backend = Literal["fast", "meshlab", "meshopt"]
+"""Decimation kernels (:func:`pipeline.mesh.decimation.decimate_primitive`); every op that decimates offers these."""
+
 
 class Options(StepOptions):
     """Options of ``decimate``; give exactly one of ``ratio``, ``triangles``, ``max_error``."""
@@ -31,7 +34,7 @@ class Options(StepOptions):
     max_error: float | None = Field(
         None, gt=0, description="Strongest reduction whose max Hausdorff distance stays below this fraction of the sub-mesh's bounding-box diagonal (bisection on the ratio). No default."
     )
-    backend: Literal["fast", "meshlab", "meshopt"] = Field("fast", description='"fast": fast-simplification with collapse replay; "meshlab": pymeshlab quadric edge collapse (texture-aware with UVs); "meshopt": meshoptimizer attribute-aware simplifier (keeps a subset of the input vertices, unmoved). Default "fast".')
+    backend: Backend = Field("fast", description='"fast": fast-simplification with collapse replay; "meshlab": pymeshlab quadric edge collapse (texture-aware with UVs); "meshopt": meshoptimizer attribute-aware simplifier (keeps a subset of the input vertices, unmoved). Default "fast".')
     lock_borders: bool = Field(False, description="Keep open-border vertices fixed (card and strip outlines). Default false.")
     lock_seams: bool = Field(False, description="Keep UV-seam vertices fixed (implies fixed open borders with the fast backend). Default false.")
     lock_materials: bool = Field(False, description="Keep vertices shared with primitives of another material in the same mesh fixed. Default false.")

@@ -29,8 +29,13 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from pipeline.anim.posespec import resolve_pose_spec
 from pipeline.errors import InputError
 from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.gltf.select import select
+from pipeline.mesh.decimation import DecimationError, decimate_primitive
+from pipeline.mesh.visibility import visible_triangles
+from pipeline.ops import decimate
 from pipeline.ops.base import OpContext, OpError, StepOptions
 
 NAME = "decimate_hidden"
@@ -43,7 +48,9 @@ class Options(StepOptions):
     hidden_ratio: float = Field(0.15, gt=0, le=1, description="Fraction of the hidden triangles to keep. Default 0.15.")
     directions: int = Field(96, ge=6, le=4096, description="View directions tested (Fibonacci sphere). Default 96.")
     occluders: list[str] = Field(default_factory=lambda: ["*"], description="Sub-meshes that may hide others (selectors). Default: all.")
-    backend: Literal["fast", "meshlab", "meshopt"] = Field("fast", description="Decimation backend (see decimate). Default fast.")
+    backend: decimate.Backend = Field(
+        decimate.Options.model_fields["backend"].default, description=f"Decimation backend (see decimate). Default {decimate.Options.model_fields['backend'].default}."
+    )
     mode: Literal["decimate", "remove"] = Field("decimate", description="Simplify the hidden region (`decimate`) or delete it (`remove`). Default decimate.")
     poses: list[str] = Field(
         default_factory=lambda: ["rest"],
@@ -67,8 +74,6 @@ def _grow(tris_w: np.ndarray, mark: np.ndarray, rings: int) -> np.ndarray:
 
 
 def _pose_worlds(asset: Asset, poses: list[str]) -> list:
-    from pipeline.anim.posespec import resolve_pose_spec
-
     out = []
     for spec in poses:
         try:
@@ -98,10 +103,6 @@ def _tri_keys(pos: np.ndarray, tris: np.ndarray) -> np.ndarray:
 
 
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    from pipeline.gltf.select import select
-    from pipeline.mesh.decimation import DecimationError, decimate_primitive
-    from pipeline.mesh.visibility import visible_triangles
-
     occ = select(asset, options.occluders, allow_empty=True)
     worlds = _pose_worlds(asset, options.poses)
     done = set()

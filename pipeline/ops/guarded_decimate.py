@@ -39,14 +39,23 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from pipeline.anim.skinning import posed_positions
+from pipeline.files import atomic_write
 from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.mesh.decimation import DecimationError, decimate_primitive
+from pipeline.mesh.geom_error import hausdorff
+from pipeline.ops import decimate
 from pipeline.ops.base import OpContext, OpError, StepOptions
+from pipeline.render.silhouette import VIEWS as SILHOUETTE_VIEWS
+from pipeline.render.silhouette import compare_masks, pair_image, render_silhouettes
+from pipeline.texture.images import encode_png
 
 NAME = "guarded_decimate"
 
-ViewName = Literal["front", "back", "profile_left", "profile_right", "top"]
+ViewName = Literal[tuple(SILHOUETTE_VIEWS)]
 ALL_VIEWS = ["profile_left", "profile_right", "front", "back", "top"]
+"""The default views, profiles first (the paper's lesson: decimation shows in the profile)."""
+_DECIMATE = decimate.Options.model_fields
 
 
 class GuardOptions(BaseModel):
@@ -67,10 +76,12 @@ class Options(StepOptions, GuardOptions):
     op: Literal["guarded_decimate"] = Field(description="Decimate as far as the silhouette guard allows.")
     min_ratio: float = Field(0.2, gt=0, le=1, description="Strongest reduction tried: smallest fraction of triangles kept. Default 0.2.")
     iterations: int = Field(6, ge=1, le=20, description="Bisection steps on the ratio after trying min_ratio. Default 6.")
-    backend: Literal["fast", "meshlab", "meshopt"] = Field("fast", description='Decimation backend (see decimate). Default "fast".')
+    backend: decimate.Backend = Field(_DECIMATE["backend"].default, description=f'Decimation backend (see decimate). Default "{_DECIMATE["backend"].default}".')
     lock_borders: bool = Field(True, description="Keep open borders (hair-card outlines) fixed: the careful collapse for cards. Default true.")
-    lock_seams: bool = Field(False, description="Keep UV-seam vertices fixed. Default false.")
-    aggressiveness: float = Field(7.0, ge=0, le=10, description="fast-simplification's agg (see decimate). Default 7.")
+    lock_seams: bool = Field(_DECIMATE["lock_seams"].default, description="Keep UV-seam vertices fixed. Default false.")
+    aggressiveness: float = Field(
+        _DECIMATE["aggressiveness"].default, ge=0, le=10, description=f"fast-simplification's agg (see decimate). Default {_DECIMATE['aggressiveness'].default:g}."
+    )
 
 
 def _guard_fields(opts) -> GuardOptions:
@@ -83,8 +94,6 @@ def _guard_fields(opts) -> GuardOptions:
 
 def _posed(asset: Asset, targets: list[SubMesh]) -> tuple[np.ndarray, np.ndarray]:
     """World-space rest-pose triangles of the targets, concatenated."""
-    from pipeline.anim.skinning import posed_positions
-
     world = asset.world_matrices()
     pts, tris, off = [], [], 0
     for sm in targets:
@@ -106,9 +115,6 @@ def guard_check(asset_before: Asset, asset_after: Asset, targets: list[SubMesh],
     ``keep_masks`` also ``"worst_masks": (before, after)`` boolean arrays (not JSON).
     ``guard_options`` is a :class:`GuardOptions`, a model with the same fields, or a dict.
     """
-    from pipeline.mesh.geom_error import hausdorff
-    from pipeline.render.silhouette import compare_masks, render_silhouettes
-
     g = _guard_fields(guard_options)
     pa, ta = _posed(asset_before, targets)
     pb, tb = _posed(asset_after, targets)
@@ -174,11 +180,9 @@ def _attempt(asset: Asset, sm: SubMesh, ratio: float, options: Options, ctx: OpC
 
 
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    from pipeline.ops.decimate import unique_primitives
-
     per = []
     images = []
-    groups = unique_primitives(targets)
+    groups = decimate.unique_primitives(targets)
     for gi, (sm, inst) in enumerate(groups):
         prim = asset.primitive(sm)
         n = prim.triangle_count
@@ -235,16 +239,10 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         if len(inst) > 1:
             row["instances"] = [s.node_path for s in inst]
         if masks is not None and ctx.out_dir is not None:
-            from pipeline.render.silhouette import pair_image
-            from pipeline.texture.images import encode_png
-
             rel = f"{_slug(options.name or NAME)}_{_slug(sm.name)}_silhouette_{res['worst_view']}.png"
             path = ctx.out_dir / rel
             path.parent.mkdir(parents=True, exist_ok=True)
-            from pipeline.files import atomic_write
-
             atomic_write(path, encode_png(pair_image(*masks)))
-            ctx.attachments.append(rel)
             label = f"{sm.name}: {res['worst_view']} silhouette, before | after | overlay (red lost, cyan gained)" + ("" if best is not None else " at the refused ratio")
             images.append({"label": label, "path": rel})
             row["image"] = rel

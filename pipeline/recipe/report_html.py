@@ -15,6 +15,8 @@ import html
 import json
 from pathlib import Path
 
+from pipeline.files import atomic_write
+
 _CSS = """
 body{font:14px/1.45 system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:24px;color:#1d2228;background:#f6f7f9}
 h1{font-size:22px;margin:0 0 4px}h2{font-size:17px;margin:28px 0 8px;border-bottom:1px solid #d8dce2;padding-bottom:4px}
@@ -189,8 +191,6 @@ def render_html(report: dict, out_dir: Path) -> str:
 
 def write_html(report: dict, out_dir: Path) -> Path:
     """Write ``out_dir/report.html`` atomically and return its path."""
-    from pipeline.files import atomic_write
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "report.html"

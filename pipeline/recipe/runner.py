@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import copy
 import json
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
+from pipeline.budget.check import check
 from pipeline.errors import InputError
 from pipeline.files import atomic_write
 from pipeline.gltf import io as gltf_io
@@ -21,7 +26,10 @@ from pipeline.gltf.select import select
 from pipeline.gltf.stats import measure, totals
 from pipeline.ops import load_ops
 from pipeline.ops.base import OpContext, OpError
+from pipeline.progress import step_progress
+from pipeline.recipe.report_html import write_html
 from pipeline.recipe.schema import load_recipe, resolve_input, resolve_output
+from pipeline.recipe.validation import rig_timings, run_validation
 
 
 def _summary_line(label: str, t: dict) -> str:
@@ -38,9 +46,6 @@ def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool
     output folder; it is copied in only once everything succeeded and removed whatever
     happens, so an error leaves the output folder as it was.
     """
-    import shutil
-    import tempfile
-
     staging = Path(tempfile.mkdtemp(prefix="avatar-pipeline-run-"))
     try:
         return _run(recipe_path, out_dir, staging, quiet=quiet, progress=progress)
@@ -58,15 +63,13 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     if out_path == in_path:
         raise InputError(src, "output", "refusing to overwrite the input file")
     asset = gltf_io.load(in_path)
-    source_asset = copy.deepcopy(asset)  # the untouched input, for validation and ops comparing to it
+    source_asset = copy.deepcopy(asset)  # the untouched input, for validation
     ops = load_ops()
     report: dict = {"recipe": src, "input_file": str(in_path), "output_file": str(out_path), "input": totals(asset)}
     steps = []
     log = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
     log(_summary_line("input:", report["input"]))
-    ctx = OpContext(recipe_path=recipe_path.resolve(), out_dir=staging, seed=rec.seed, source=source_asset, recipe=rec)
-    from pipeline.progress import step_progress
-
+    ctx = OpContext(out_dir=staging, seed=rec.seed)
     for i, step in enumerate(rec.steps):
         place = f"steps[{i}] ({step.op})"
         targets = select(asset, step.select, step.exclude, allow_empty=step.allow_empty, source=src, place=f"{place}.select")
@@ -98,18 +101,12 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     report["meshes"] = measure(asset)["meshes"]
     budget_rows = []
     if rec.budget is not None:
-        from pipeline.budget.check import check
-
         budget_rows = check(asset, rec.budget, src)
     report["budget"] = budget_rows
     validation_rows: list = []
-    if rec.validation is not None and not isinstance(rec.validation, dict):
-        from pipeline.recipe.validation import run_validation
-
+    if rec.validation is not None:
         staging.mkdir(parents=True, exist_ok=True)
         validation_rows = run_validation(source_asset, asset, rec.validation, staging)
-        from pipeline.recipe.validation import rig_timings
-
         timings = rig_timings(staging)
         if timings:
             report["rig_timings"] = timings
@@ -127,12 +124,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
                 atomic_write(dest, f.read_bytes())
                 f.unlink()
     atomic_write(out_dir / "report.json", (json.dumps(report, indent=2, default=_json_default) + "\n").encode())
-    try:
-        from pipeline.recipe.report_html import write_html
-    except ImportError:
-        write_html = None
-    if write_html is not None:
-        write_html(report, out_dir)
+    write_html(report, out_dir)
     for r in budget_rows:
         if not r["ok"]:
             log(f"budget FAIL: {r['metric']}{' (' + r['part'] + ')' if r['part'] else ''}: {r['actual']} > {r['limit']}")
@@ -144,8 +136,6 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
 
 
 def _json_default(o):
-    import numpy as np
-
     if isinstance(o, np.generic):
         return o.item()
     if isinstance(o, np.ndarray):

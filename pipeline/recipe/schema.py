@@ -16,25 +16,17 @@ import difflib
 import tomllib
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
-from pipeline.budget.check import BudgetSpec
+from pipeline.budget.check import BudgetSpec, PartBudget
 from pipeline.errors import InputError
 from pipeline.gltf.select import validate_selector
 from pipeline.ops import load_ops
+from pipeline.recipe.validation import ValidationOptions
 
 RECIPE_VERSION = 1
-
-
-def _validation_model():
-    try:
-        from pipeline.recipe.validation import ValidationOptions
-    except ImportError:  # render validation not installed in this build
-        return dict[str, Any]
-    return ValidationOptions
-
 
 @lru_cache(maxsize=1)
 def recipe_model() -> type[BaseModel]:
@@ -53,7 +45,7 @@ def recipe_model() -> type[BaseModel]:
         seed=(int, Field(0, description="Seed for every random choice (noise, sampling), for byte-identical reruns.")),
         steps=(list[step_type], Field(default_factory=list, description="Operations, run in order.")),
         budget=(BudgetSpec | None, Field(None, description="Budget gate checked on the output.")),
-        validation=(_validation_model() | None, Field(None, description="Render validation of output against input.")),
+        validation=(ValidationOptions | None, Field(None, description="Render validation of output against input.")),
     )
 
 
@@ -91,12 +83,9 @@ def _known_keys(model_cls, loc: tuple, data: dict) -> list[str]:
             mod = load_ops().get(op)
             return list(mod.Options.model_fields) if mod else []
         if loc and loc[0] == "budget":
-            from pipeline.budget.check import PartBudget
-
             return list((PartBudget if "parts" in loc else BudgetSpec).model_fields)
         if loc and loc[0] == "validation":
-            vm = _validation_model()
-            return list(getattr(vm, "model_fields", {}))
+            return list(ValidationOptions.model_fields)
         return list(model_cls.model_fields)
     except (KeyError, IndexError, TypeError, AttributeError):
         return []

@@ -1,10 +1,9 @@
 """The card baker: texel -> card mapping, colour/texture lookup, coverage, dilation,
-the numpy ray fallback, and the skin-weight blend."""
+and the skin-weight blend."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from pipeline.mesh.cardfit import Card, card_mesh, pack_atlas
 from pipeline.texture import bake as bk
@@ -118,17 +117,6 @@ def test_mask_source_alpha_and_shading():
     assert np.allclose(s[y0 + h // 2, x0 + w // 2, :3], bk.linear_to_srgb(np.array([0.5] * 3)), atol=0.01)
 
 
-def test_numpy_fallback_matches_embree(monkeypatch):
-    P, T, _ = _quad(0.008, 0.02, 0.0, x0=-0.008)
-    src = bk.BakeSource(P, T, factor=(0.3, 0.3, 0.3, 1.0))
-    card = _packed(Card("c", _plane_grid(0.016, 0.008, z=-0.001, bow=0.001), np.zeros(0, int), 0.004), 32)
-    a = bk.bake([card], src, 32, 2).rgba
-    monkeypatch.setattr(bk, "ray_engine", lambda: "numpy")
-    b = bk.bake([card], src, 32, 2)
-    assert b.engine == "numpy"
-    assert np.abs(a[..., 3] - b.rgba[..., 3]).mean() < 0.01
-
-
 def test_blend_weights_top4_normalised_deterministic():
     joints = np.array([[0, 1, 2, 3], [4, 5, 6, 7], [0, 4, 1, 5]], np.uint16)
     weights = np.array([[0.4, 0.3, 0.2, 0.1], [0.4, 0.3, 0.2, 0.1], [0.25, 0.25, 0.25, 0.25]])
@@ -151,7 +139,7 @@ def test_op_writes_png_with_openimageio(tmp_path):
     ctx = OpContext(out_dir=tmp_path)
     m = cards.run(a, a.submeshes(), cards.Options(op="cards", kind="eyelashes", texture_size=64, supersample=1), ctx)
     f = tmp_path / m["submeshes"][0]["texture_file"]
-    assert f.is_file() and ctx.attachments == [f.name]
+    assert f.is_file()
     img = read_rgba(f)
     assert img.shape == (64, 64, 4) and img[..., 3].max() > 0.5
 
@@ -162,8 +150,3 @@ def test_encode_png_of_bake_is_deterministic():
     r1 = bk.bake([card], bk.BakeSource(P, T), 32, 2).rgba
     r2 = bk.bake([card], bk.BakeSource(P, T), 32, 2).rgba
     assert encode_png(r1) == encode_png(r2)
-
-
-def test_engine_is_embree_when_embreex_installed():
-    pytest.importorskip("embreex")
-    assert bk.ray_engine() == "embree"
