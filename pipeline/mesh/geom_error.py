@@ -233,7 +233,7 @@ def hausdorff(
 
 
 def _hausdorff_meshlab(pa, ta, pb, tb, samples):
-    import pymeshlab
+    import pymeshlab  # lazy: pymeshlab takes ~0.35 s to import and only this backend needs it
 
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(np.asarray(pa, dtype=np.float64), np.asarray(ta, dtype=np.int32).reshape(-1, 3)))

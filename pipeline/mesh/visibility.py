@@ -4,8 +4,8 @@ Offline avatars spend triangles on surfaces nobody sees: the scalp under the hai
 the neck under a collar, the inside of the mouth behind the teeth.  A triangle is
 *visible* when at least one of a few sample points on it has a clear line to infinity
 along at least one of ``n`` directions spread evenly over the sphere (an orthographic
-viewer at any distance).  Rays run against the whole posed avatar, with embree when
-``embreex`` is installed (trimesh picks it up), vectorised per direction.
+viewer at any distance).  Rays run against the whole posed avatar with Embree
+(trimesh's ``ray_pyembree`` over ``embreex``, a dependency), vectorised per direction.
 """
 
 from __future__ import annotations
@@ -25,22 +25,21 @@ def sphere_directions(n: int) -> np.ndarray:
 
 
 def scene_mesh(asset: Asset, occluders: list[SubMesh] | None = None, world=None):
-    """All (or the given) sub-meshes posed and concatenated: (trimesh, owner index per face)."""
-    import trimesh
+    """All (or the given) sub-meshes posed and concatenated into one trimesh."""
+    import trimesh  # lazy, here and below: trimesh takes > 1 s to import
 
     subs = asset.submeshes() if occluders is None else occluders
-    V, F, owner = [], [], []
+    V, F = [], []
     off = 0
-    for k, sm in enumerate(subs):
+    for sm in subs:
         tris = asset.primitive(sm).triangles()
         if not len(tris):
             continue
         p = posed_positions(asset, sm, world)
         V.append(p)
         F.append(tris.astype(np.int64) + off)
-        owner.append(np.full(len(tris), k))
         off += len(p)
-    return trimesh.Trimesh(np.concatenate(V), np.concatenate(F), process=False), subs, np.concatenate(owner)
+    return trimesh.Trimesh(np.concatenate(V), np.concatenate(F), process=False)
 
 
 def visible_triangles(asset: Asset, sm: SubMesh, directions: int = 96, occluders: list[SubMesh] | None = None, world=None, double_sided: bool | None = None) -> np.ndarray:
@@ -48,9 +47,9 @@ def visible_triangles(asset: Asset, sm: SubMesh, directions: int = 96, occluders
 
     ``double_sided`` (default: from the material) also tests directions behind a face.
     """
-    import trimesh
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-    mesh, subs, _ = scene_mesh(asset, occluders, world)
+    mesh = scene_mesh(asset, occluders, world)
     prim = asset.primitive(sm)
     tris = prim.triangles().astype(np.int64)
     pts = posed_positions(asset, sm, world)
@@ -66,7 +65,7 @@ def visible_triangles(asset: Asset, sm: SubMesh, directions: int = 96, occluders
     snorm = np.tile(n, (4, 1))
     diag = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
     eps = 1e-5 * diag
-    ray = trimesh.ray.ray_pyembree.RayMeshIntersector(mesh) if trimesh.ray.has_embree else trimesh.ray.ray_triangle.RayMeshIntersector(mesh)
+    ray = RayMeshIntersector(mesh)
     seen = np.zeros(len(samples), dtype=bool)
     for d in sphere_directions(directions):
         facing = snorm @ d

@@ -9,8 +9,8 @@ the nearest hit, averaged over the texel's hits in linear light.  Uncovered texe
 take the colour of the nearest covered one (edge dilation), so mip levels that
 average transparent texels into the edges do not darken them.
 
-Ray casting uses trimesh's ray module: Embree (``embreex``) when installed, else
-trimesh's numpy ray-triangle code, both vectorised over all rays.
+Ray casting uses trimesh's Embree ray module (``embreex`` is a dependency), vectorised
+over all rays.
 
 :func:`carry_attributes` gives card vertices the skin weights and morph deltas of
 the nearest point on the source surface (barycentric interpolation), so cards
@@ -23,6 +23,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from pipeline.mesh.cardfit import Card
 from pipeline.texture.images import linear_to_srgb, srgb_to_linear
@@ -56,27 +57,15 @@ class BakeResult:
     engine: str
 
 
-def ray_engine() -> str:
-    """``"embree"`` when trimesh can use embreex, else ``"numpy"``."""
-    try:
-        import embreex  # noqa: F401
-        from trimesh.ray import ray_pyembree  # noqa: F401
-
-        return "embree"
-    except Exception:
-        return "numpy"
+RAY_ENGINE = "embree"
+"""The ray caster, as reported in :class:`BakeResult` and the ``cards`` metrics."""
 
 
 def _intersector(vertices: np.ndarray, faces: np.ndarray):
-    import trimesh
+    import trimesh  # lazy: trimesh takes > 1 s to import
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
 
     mesh = trimesh.Trimesh(vertices, faces, process=False, validate=False)
-    if ray_engine() == "embree":
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-
-        return mesh, RayMeshIntersector(mesh)
-    from trimesh.ray.ray_triangle import RayMeshIntersector
-
     return mesh, RayMeshIntersector(mesh)
 
 
@@ -89,7 +78,7 @@ def _first_hits(isect, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarra
         return tri, loc
     it, ir, lc = isect.intersects_id(origins, dirs, multiple_hits=False, return_locations=True)
     if len(ir):
-        # the numpy fallback may report several hits per ray: keep the nearest
+        # keep the nearest hit per ray, should the intersector report several
         d = np.einsum("ij,ij->i", lc - origins[ir], dirs[ir])
         o = np.lexsort((d, ir))
         ir, it, lc, d = ir[o], it[o], lc[o], d[o]
@@ -158,7 +147,7 @@ def _sample_texture(tex: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 def hit_colour(src: BakeSource, tri: np.ndarray, loc: np.ndarray) -> np.ndarray:
     """Linear RGBA of the source material at hit points (barycentric attribute lookup)."""
-    import trimesh
+    import trimesh  # lazy: trimesh takes > 1 s to import
 
     t = src.triangles[tri]
     bary = trimesh.triangles.points_to_barycentric(src.positions[t], loc)
@@ -180,8 +169,6 @@ def hit_colour(src: BakeSource, tri: np.ndarray, loc: np.ndarray) -> np.ndarray:
 
 def dilate(rgba: np.ndarray) -> np.ndarray:
     """Give every transparent texel the colour of its nearest opaque-ish texel."""
-    from scipy import ndimage
-
     empty = rgba[..., 3] <= 0
     if not empty.any() or empty.all():
         return rgba
@@ -245,7 +232,7 @@ def bake(cards: list[Card], src: BakeSource, size: int, supersample: int = 3, sh
     if not (alpha > 0).any():
         rgba[..., :3] = linear_to_srgb(np.asarray(src.factor[:3], dtype=np.float64))
     rgba = dilate(rgba)
-    return BakeResult(rgba, coverage, rays, time.perf_counter() - t0, ray_engine())
+    return BakeResult(rgba, coverage, rays, time.perf_counter() - t0, RAY_ENGINE)
 
 
 class _Sub(BakeSource):
@@ -258,7 +245,7 @@ class _Sub(BakeSource):
 # ------------------------------------------------------------------ attribute carry
 def nearest_surface(positions: np.ndarray, triangles: np.ndarray, query: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(triangle index, barycentric (n, 3), distance) of the nearest source point."""
-    import trimesh
+    import trimesh  # lazy: trimesh takes > 1 s to import
 
     mesh = trimesh.Trimesh(positions, triangles, process=False, validate=False)
     closest, dist, tri = trimesh.proximity.closest_point(mesh, query)
@@ -287,11 +274,6 @@ def blend_weights(joints: np.ndarray, weights: np.ndarray, tri_idx: np.ndarray, 
     wk = np.where(s > 0, wk / np.where(s > 0, s, 1), 0.0)
     jk = np.where(wk > 0, order, 0)
     return jk.astype(np.uint16), wk.astype(np.float32)
-
-
-def interpolate(values: np.ndarray, tri_idx: np.ndarray, bary: np.ndarray) -> np.ndarray:
-    """Barycentric interpolation of per-vertex ``values`` at (triangle, bary) points."""
-    return np.einsum("nk,nkj->nj", bary, values[tri_idx].astype(np.float64))
 
 
 def carry_attributes(
