@@ -40,6 +40,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from pipeline.anim.ik import DEFAULT_SWIVEL_DEG
 from pipeline.errors import InputError
 
 SIGNS_DIR = Path(__file__).resolve().parents[1] / "data" / "signs"
@@ -47,7 +48,7 @@ SIGNS_DIR = Path(__file__).resolve().parents[1] / "data" / "signs"
 DIRECTIONS = {"right": (1.0, 0.0, 0.0), "left": (-1.0, 0.0, 0.0), "forward": (0.0, 1.0, 0.0), "back": (0.0, -1.0, 0.0),
               "up": (0.0, 0.0, 1.0), "down": (0.0, 0.0, -1.0)}
 
-Direction = Literal["right", "left", "forward", "back", "up", "down"] | tuple[float, float, float]
+Direction = Literal[tuple(DIRECTIONS)] | tuple[float, float, float]
 
 
 class HandKey(BaseModel):
@@ -60,7 +61,7 @@ class HandKey(BaseModel):
     shape: str | dict | None = Field(None, description="handshape preset name or inline table (default: previous)")
     fingers: Direction | None = Field(None, description="direction the fingers point, torso axes (default: free)")
     palm: Direction | None = Field(None, description="direction the palm faces, torso axes (default: free)")
-    swivel: float | None = Field(None, description="elbow swivel angle, degrees, positive out (default 20)")
+    swivel: float | None = Field(None, description=f"elbow swivel angle, degrees, positive out (default {DEFAULT_SWIVEL_DEG:g})")
 
 
 class Key(BaseModel):

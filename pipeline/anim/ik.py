@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.anim.quat import pbetween, pconj, pmul, prot, qconj, qmul, qrot
+from pipeline.anim.quat import pconj, pmul, prot, qconj, qmul, qrot
 
 DEFAULT_SWIVEL_DEG = 20.0
 DEFAULT_SOFT = 0.02
@@ -163,7 +163,6 @@ class ArmIK:
         self.n_u = prot(self.q_ul, self.n_l)
         self.b_u = prot(self.q_ul, self.b_l)
         self.rest_q_u = _t(sk.rest_q[self.upper])
-        self.rest_q_l = _t(sk.rest_q[self.lower])
         self.rest_q_h = _t(sk.rest_q[self.hand])
         self.parent_rest_q = _t(wq[self.parent]) if self.parent >= 0 else (0.0, 0.0, 0.0, 1.0)
         self.elbow_ref = _t(sk.from_torso(np.asarray(elbow_ref, dtype=np.float64)))
@@ -190,7 +189,6 @@ class ArmIK:
         self._elbow_ref_p = prot(pr, self.elbow_ref)  # rotate by P after this = rotate by P * conj(rest)
         self._side_dir_p = prot(pr, self.side_dir)
         self._rest_q_u_c = pconj(self.rest_q_u)
-        self._rest_q_h_c = pconj(self.rest_q_h)
         self._au_unit = _unit(au, (1.0, 0.0, 0.0))
         self._e2_eps = 1e-9 * max(self.length, 1e-9)
         # hand delta = conj(rest_h) conj(q_lhp) conj(ql) conj(q_ul) conj(Ru) hand_rot, where ql is a
@@ -332,11 +330,6 @@ class ArmIK:
             dh = pmul(X, pmul(pconj(Ru), hand_rot))
         return du, ql, dh, Ru, w_u, d_raw
 
-    def hand_world_rot(self, P, sol: ArmSolution):
-        """World rotation of the hand joint's parent after a solve (for orientation keys)."""
-        Ru = pmul(pmul(P, self.rest_q_u), sol.upper)
-        return pmul(pmul(pmul(Ru, self.q_ul), sol.lower), self.q_lhp)
-
 
 def chain_world(sk, deltas: dict, node: int):
     """World (position, rotation) of ``node`` for a pose, as float tuples (walks the ancestors)."""
@@ -361,7 +354,3 @@ def chain_world(sk, deltas: dict, node: int):
         scl = (scl[0] * float(s[0]), scl[1] * float(s[1]), scl[2] * float(s[2]))
     return pos, rot
 
-
-def aim(u, v):
-    """Shortest-arc quaternion between two directions (re-exported for clips)."""
-    return pbetween(u, v)

@@ -16,6 +16,7 @@ import bisect
 import numpy as np
 
 EASINGS = ("ease", "cubic", "linear")
+"""Transition easings :func:`ease` knows, the default first."""
 
 
 def ease(u: np.ndarray, kind: str = "ease") -> np.ndarray:

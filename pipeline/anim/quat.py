@@ -80,16 +80,6 @@ def q_axis_angle(axis, angle) -> np.ndarray:
     return np.concatenate([axis * np.sin(h), np.cos(h)], axis=-1)
 
 
-def q_from_rotvec(r: np.ndarray) -> np.ndarray:
-    """Quaternions from rotation vectors (axis * angle), safe at zero."""
-    r = np.asarray(r, dtype=np.float64)
-    ang = np.linalg.norm(r, axis=-1, keepdims=True)
-    h = 0.5 * ang
-    # sin(h)/ang with its limit 1/2 at ang -> 0
-    s = np.where(ang > 1e-12, np.sin(h) / np.where(ang > 1e-12, ang, 1.0), 0.5 - ang * ang / 48.0)
-    return np.concatenate([r * s, np.cos(h)], axis=-1)
-
-
 def q_to_matrix(q: np.ndarray) -> np.ndarray:
     q = qnormalize(q)
     x, y, z, w = np.moveaxis(q, -1, 0)
@@ -123,41 +113,6 @@ def q_from_matrix(m: np.ndarray) -> np.ndarray:
     q = np.array(q)
     q /= np.linalg.norm(q)
     return q if q[3] >= 0 else -q
-
-
-def q_between(u, v) -> np.ndarray:
-    """Shortest-arc rotation taking direction ``u`` to direction ``v``."""
-    u = np.asarray(u, dtype=np.float64)
-    v = np.asarray(v, dtype=np.float64)
-    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
-    if nu < 1e-15 or nv < 1e-15:
-        return np.array([0.0, 0.0, 0.0, 1.0])
-    u, v = u / nu, v / nv
-    d = float(np.dot(u, v))
-    if d < -1 + 1e-12:  # opposite: any perpendicular axis
-        a = np.cross(u, [1.0, 0.0, 0.0])
-        if np.linalg.norm(a) < 1e-6:
-            a = np.cross(u, [0.0, 1.0, 0.0])
-        return q_axis_angle(a, math.pi)
-    q = np.concatenate([np.cross(u, v), [1.0 + d]])
-    return q / np.linalg.norm(q)
-
-
-def q_slerp(a: np.ndarray, b: np.ndarray, t) -> np.ndarray:
-    """Spherical interpolation, vectorised over leading axes, shortest path."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    t = np.asarray(t, dtype=np.float64)[..., None]
-    d = np.sum(a * b, axis=-1, keepdims=True)
-    b = np.where(d < 0, -b, b)
-    d = np.abs(d)
-    theta = np.arccos(np.clip(d, -1.0, 1.0))
-    s = np.sin(theta)
-    small = s < 1e-6
-    s_safe = np.where(small, 1.0, s)
-    wa = np.where(small, 1 - t, np.sin((1 - t) * theta) / s_safe)
-    wb = np.where(small, t, np.sin(t * theta) / s_safe)
-    return qnormalize(wa * a + wb * b)
 
 
 def euler_xyz_from_matrix(m: np.ndarray) -> tuple[float, float, float]:
@@ -204,38 +159,3 @@ def prot(q, v):
         vz + w * tz + x * ty - y * tx,
     )
 
-
-def paxis(axis, angle):
-    """Quaternion about a *unit* axis tuple."""
-    h = 0.5 * angle
-    s = math.sin(h)
-    return (axis[0] * s, axis[1] * s, axis[2] * s, math.cos(h))
-
-
-def protvec(rx, ry, rz):
-    """Quaternion of a rotation vector, safe at zero."""
-    ang = math.sqrt(rx * rx + ry * ry + rz * rz)
-    if ang < 1e-12:
-        return (0.5 * rx, 0.5 * ry, 0.5 * rz, 1.0)
-    s = math.sin(0.5 * ang) / ang
-    return (rx * s, ry * s, rz * s, math.cos(0.5 * ang))
-
-
-def pbetween(u, v):
-    """Shortest-arc quaternion from direction ``u`` to ``v`` (tuples; unnormalised inputs ok)."""
-    ux, uy, uz = u
-    vx, vy, vz = v
-    nu = math.sqrt(ux * ux + uy * uy + uz * uz)
-    nv = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if nu < 1e-15 or nv < 1e-15:
-        return (0.0, 0.0, 0.0, 1.0)
-    d = (ux * vx + uy * vy + uz * vz) / (nu * nv)
-    if d < -1 + 1e-12:
-        q = q_between(np.array(u), np.array(v))
-        return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
-    cx = (uy * vz - uz * vy) / (nu * nv)
-    cy = (uz * vx - ux * vz) / (nu * nv)
-    cz = (ux * vy - uy * vx) / (nu * nv)
-    w = 1.0 + d
-    n = math.sqrt(cx * cx + cy * cy + cz * cz + w * w)
-    return (cx / n, cy / n, cz / n, w / n)

@@ -26,8 +26,8 @@ from pydantic import BaseModel, ConfigDict, Field
 from pipeline.anim import quat as Q
 from pipeline.anim.clip import DIRECTIONS, Clip, HandKey, Key
 from pipeline.anim.handshape import HandRig
-from pipeline.anim.ik import ArmIK, _q_from_frames, chain_world
-from pipeline.anim.interp import PoseTrack, ease
+from pipeline.anim.ik import DEFAULT_SOFT, DEFAULT_SWIVEL_DEG, ArmIK, _q_from_frames, chain_world
+from pipeline.anim.interp import EASINGS, PoseTrack, ease
 from pipeline.anim.noise import NoiseConfig, NoiseField
 from pipeline.anim.quat import pmul
 from pipeline.anim.skeleton import FINGERS, SEGMENTS, SIDES, Skeleton
@@ -46,12 +46,12 @@ class AnimOptions(BaseModel):
     spine_config: SpineConfig = Field(default_factory=SpineConfig)
     noise: NoiseConfig = Field(default_factory=NoiseConfig)
     stagger: StaggerConfig = Field(default_factory=StaggerConfig)
-    interpolation: Literal["ease", "cubic", "linear", "ik"] = Field("ease", description="joint-space eased (default), cubic, linear, or per-frame IK")
+    interpolation: Literal[(*EASINGS, "ik")] = Field(EASINGS[0], description="joint-space eased (default), cubic, linear, or per-frame IK")
     handshape_lead: float = Field(0.35, ge=0, lt=1, description="fraction of a transition by which the handshape finishes before the arm (default 0.35)")
     anticipation: float = Field(0.0, ge=0, le=0.5, description="anticipation on every transition unless the key sets one (default 0 = off)")
     follow_through: float = Field(0.0, ge=0, le=0.5, description="follow-through on every transition unless the key sets one (default 0 = off)")
-    swivel_deg: float = Field(20.0, description="default elbow swivel, degrees, positive out (default 20)")
-    soft: float = Field(0.02, ge=0, lt=0.5, description="IK soft zone, fraction of arm length (default 0.02)")
+    swivel_deg: float = Field(DEFAULT_SWIVEL_DEG, description=f"default elbow swivel, degrees, positive out (default {DEFAULT_SWIVEL_DEG:g})")
+    soft: float = Field(DEFAULT_SOFT, ge=0, lt=0.5, description=f"IK soft zone, fraction of arm length (default {DEFAULT_SOFT:g})")
 
     @classmethod
     def control(cls) -> AnimOptions:
@@ -117,7 +117,7 @@ class FrameSolver:
         while common < min(len(paths["left"]), len(paths["right"])) and paths["left"][common] == paths["right"][common]:
             common += 1
 
-        def steps(nodes, final=None):
+        def steps(nodes):
             out = []
             acc_t, acc_q = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
             for n in nodes:
