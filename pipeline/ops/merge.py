@@ -53,6 +53,7 @@ from pipeline.gltf.asset import (
     Texture,
     TextureRef,
 )
+from pipeline.gltf.extensions import khr_texture_transform as tt
 from pipeline.gltf.stats import totals
 from pipeline.mesh.prune import prune
 from pipeline.ops.base import OpContext, OpError, StepOptions
@@ -614,7 +615,7 @@ def _apply_layout(p: Part, lay: atl.PartLayout, needs_tangent: bool) -> None:
     map and the part has none, so its normal map's frame survives the remap.
     """
     if needs_tangent and "TANGENT" not in p.attrs and "normalTexture" in p.material.texture_refs():
-        uvk = f"TEXCOORD_{atl.ref_tex_coord(p.material.normal_texture)}"
+        uvk = f"TEXCOORD_{tt.tex_coord(p.material.normal_texture)}"
         if uvk in p.attrs:
             p.attrs["TANGENT"] = _tangents(p.attrs["POSITION"], p.attrs["NORMAL"], p.attrs[uvk], p.triangles)
     vm = lay.vmap

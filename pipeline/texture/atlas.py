@@ -76,6 +76,7 @@ import xatlas
 from PIL import Image as PILImage
 
 from pipeline.gltf.asset import Asset, Material, TextureRef
+from pipeline.gltf.extensions import khr_texture_transform as tt
 from pipeline.texture.images import decode_rgba, linear_to_srgb, srgb_to_linear
 
 ALIGN = 8
@@ -143,27 +144,7 @@ class Atlas:
     repeat_scale: float | None = None  # density scale of unwrapped repeating charts (``scale`` for the rest)
 
 
-# --------------------------------------------------------------- texture transforms
-def texture_transform(ref: TextureRef | None) -> np.ndarray:
-    """3x3 matrix of a reference's KHR_texture_transform (identity without one)."""
-    m = np.eye(3)
-    if ref is None:
-        return m
-    t = ref.extensions.get("KHR_texture_transform")
-    if not t:
-        return m
-    ox, oy = t.get("offset", (0.0, 0.0))
-    r = float(t.get("rotation", 0.0))
-    sx, sy = t.get("scale", (1.0, 1.0))
-    c, s = math.cos(r), math.sin(r)
-    return np.array([[1, 0, ox], [0, 1, oy], [0, 0, 1]]) @ np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ np.diag([sx, sy, 1.0])
-
-
-def ref_tex_coord(ref: TextureRef) -> int:
-    t = ref.extensions.get("KHR_texture_transform") or {}
-    return int(t.get("texCoord", ref.tex_coord))
-
-
+# ------------------------------------------------------------------- UV helpers
 def _apply(m: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return uv @ m[:2, :2].T + m[:2, 2]
 
@@ -709,17 +690,17 @@ def _layout_ref(m: Material) -> TextureRef | None:
 
 def _texels_per_uv(asset: Asset, cache: _ImageCache, m: Material, layout_ref: TextureRef) -> tuple[float, float, tuple[int, int]]:
     """Texels per layout-UV unit along u and v: the densest slot decides the box size."""
-    inv = np.linalg.inv(texture_transform(layout_ref))
+    inv = np.linalg.inv(tt.matrix(layout_ref))
     tu = tv = 1.0
     biggest = (1, 1)
     for ref in m.texture_refs().values():
-        if ref_tex_coord(ref) != ref_tex_coord(layout_ref):
+        if tt.tex_coord(ref) != tt.tex_coord(layout_ref):
             continue
         tex = asset.textures[ref.index]
         if tex.source is None:
             continue
         w, h = asset.images[tex.source].size()
-        a = (texture_transform(ref) @ inv)[:2, :2]
+        a = (tt.matrix(ref) @ inv)[:2, :2]
         tu = max(tu, math.hypot(w * a[0, 0], h * a[1, 0]))
         tv = max(tv, math.hypot(w * a[0, 1], h * a[1, 1]))
         if w * h > biggest[0] * biggest[1]:
@@ -781,10 +762,10 @@ def _plan_part(plan: _Plan, pi: int, asset: Asset, cache: _ImageCache, opt: Atla
     m = part.material
     lref = _layout_ref(m)
     _note_other_tex_coords(m, lref, plan.notes[pi])
-    raw = None if lref is None else part.uvs.get(ref_tex_coord(lref))
+    raw = None if lref is None else part.uvs.get(tt.tex_coord(lref))
     if lref is None or raw is None or len(part.triangles) == 0:
         if lref is not None and raw is None:
-            plan.notes[pi].append(f"textured material but no TEXCOORD_{ref_tex_coord(lref)}: merged as its factors")
+            plan.notes[pi].append(f"textured material but no TEXCOORD_{tt.tex_coord(lref)}: merged as its factors")
         _add_palette(plan, pi, m, opt)
         return
     luv = _layout_uv_split_seams(plan, pi, lref, raw, cache)
@@ -811,8 +792,8 @@ def _note_other_tex_coords(m: Material, lref: TextureRef | None, notes: list[str
     which textures that drops, since the merged material silently loses them.
     """
     for slot, ref in m.texture_refs().items():
-        if lref is not None and ref_tex_coord(ref) != ref_tex_coord(lref):
-            notes.append(f"{slot} reads TEXCOORD_{ref_tex_coord(ref)}, not the layout's TEXCOORD_{ref_tex_coord(lref)}: its texture was dropped")
+        if lref is not None and tt.tex_coord(ref) != tt.tex_coord(lref):
+            notes.append(f"{slot} reads TEXCOORD_{tt.tex_coord(ref)}, not the layout's TEXCOORD_{tt.tex_coord(lref)}: its texture was dropped")
 
 
 def _add_palette(plan: _Plan, pi: int, m: Material, opt: AtlasOptions) -> None:
@@ -837,7 +818,7 @@ def _layout_uv_split_seams(plan: _Plan, pi: int, lref: TextureRef, raw: np.ndarr
     the plan holds the split part, and ``seam`` records its source vertices.
     """
     part = plan.parts[pi]
-    luv = _apply(texture_transform(lref), raw.astype(np.float64))
+    luv = _apply(tt.matrix(lref), raw.astype(np.float64))
     seam_vmap, seam_tris, luv = unwrap_seams(luv, part.triangles, part.positions, cache.wrap(lref.index))
     if seam_vmap is not None:
         # the part's vertices from here on: seam vertices duplicated, one copy a tile over
@@ -1171,17 +1152,17 @@ def _fill_rect(images, ch: _Chart, parts, texel_uv: np.ndarray, rect, asset: Ass
     rx, ry, rw, rh = rect
     m = parts[ch.parts[0]].material
     lref = _layout_ref(m)
-    inv = np.linalg.inv(texture_transform(lref))
+    inv = np.linalg.inv(tt.matrix(lref))
     refs = m.texture_refs()
     for slot, img in images.items():
         ref = refs.get(slot)
-        usable = ref is not None and ref_tex_coord(ref) == ref_tex_coord(lref) and asset.textures[ref.index].source is not None
+        usable = ref is not None and tt.tex_coord(ref) == tt.tex_coord(lref) and asset.textures[ref.index].source is not None
         if not usable:
             img[ry : ry + rh, rx : rx + rw] = _neutral(slot, m)
             continue
         src = cache.for_density(ref.index, s)
         ws, wt = cache.wrap(ref.index)
-        suv = _apply(texture_transform(ref) @ inv, texel_uv)
+        suv = _apply(tt.matrix(ref) @ inv, texel_uv)
         vals = _apply_factors(slot, m, ref, sample_bilinear(src, suv, ws, wt))
         img[ry : ry + rh, rx : rx + rw] = vals.reshape(rh, rw, 4)
 

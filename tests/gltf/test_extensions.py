@@ -1,0 +1,79 @@
+"""The extension registry: each extension's declared behaviour is the one the reader, prune and atlas apply."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from pipeline.errors import InputError
+from pipeline.gltf import extensions
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.asset import Image, Texture, TextureRef
+from pipeline.gltf.extensions import khr_materials, khr_texture_transform
+from pipeline.gltf.writer import to_document
+from pipeline.mesh.prune import prune
+from pipeline.texture.images import encode_png
+from tests.builders import box_asset, glb_bytes, skinned_strip
+
+
+def test_every_module_registers_one_extension_and_names_are_unique():
+    exts = extensions.registry()
+    assert len(exts) == len(extensions.EXTENSION_MODULES)
+    names = [n for e in exts for n in e.names]
+    assert len(names) == len(set(names))
+    assert all(e.read in ("decoded", "refused") or e.read.startswith("carried") for e in exts)
+    assert all(e.refused_as for e in exts if e.read == "refused")
+
+
+def test_lookup_exact_prefix_and_unknown():
+    assert extensions.lookup("KHR_materials_clearcoat") is extensions.lookup("KHR_materials_sheen") is not None
+    assert extensions.lookup("KHR_draco_mesh_compression").read == "refused"
+    assert extensions.lookup("VENDOR_thing") is None
+    assert extensions.refused(["KHR_texture_transform", "EXT_meshopt_compression"]) == ("EXT_meshopt_compression", "meshopt-compressed")
+    assert extensions.refused(["KHR_texture_transform", "VENDOR_thing"]) is None
+
+
+def test_undeclared_meshopt_buffer_view_is_refused_at_its_place(tmp_path):
+    doc, blob = to_document(skinned_strip())
+    doc["bufferViews"][0]["extensions"] = {"EXT_meshopt_compression": {"buffer": 0, "byteLength": 4, "count": 1, "byteStride": 4, "mode": "ATTRIBUTES"}}
+    p = tmp_path / "m.glb"
+    p.write_bytes(glb_bytes(doc, blob))
+    with pytest.raises(InputError, match=r"bufferViews\[0\].*meshopt-compressed"):
+        gltf_io.load(p)
+
+
+def test_draco_primitive_is_refused_at_its_place(tmp_path):
+    doc, blob = to_document(skinned_strip())
+    doc["meshes"][0]["primitives"][0]["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}}
+    p = tmp_path / "d.gltf"
+    p.write_bytes(glb_bytes(doc, blob))
+    with pytest.raises(InputError, match=r"meshes\[0\]\.primitives\[0\].*Draco"):
+        gltf_io.load(p)
+
+
+def test_khr_materials_texture_infos_are_carried_and_remapped_by_prune(tmp_path):
+    a = box_asset(n_boxes=2)
+    px = encode_png(np.ones((2, 2, 4), np.float32))
+    a.images = [Image(px), Image(px)]
+    a.textures = [Texture(source=0), Texture(source=1)]
+    a.materials[0].base_color_texture = TextureRef(index=0)
+    a.materials[1].extensions = {"KHR_materials_clearcoat": {"clearcoatFactor": 1.0, "clearcoatTexture": {"index": 1, "texCoord": 0}}}
+    assert [ti["index"] for ti in khr_materials.texture_infos(a.materials[1].extensions)] == [1]
+    a.nodes[0].mesh = None  # drop Box0: texture 0 goes, the clearcoat texture becomes 0
+    removed = prune(a)
+    assert removed["textures"] == 1
+    assert a.materials[0].extensions["KHR_materials_clearcoat"]["clearcoatTexture"]["index"] == 0
+    gltf_io.save(a, tmp_path / "c.gltf")
+    back = json.loads((tmp_path / "c.gltf").read_text())
+    assert back["materials"][0]["extensions"]["KHR_materials_clearcoat"]["clearcoatTexture"] == {"index": 0, "texCoord": 0}
+
+
+def test_texture_transform_matrix_and_tex_coord_override():
+    ref = TextureRef(index=0, tex_coord=0, extensions={"KHR_texture_transform": {"offset": [0.5, 0.25], "rotation": math.pi / 2, "scale": [2.0, 3.0], "texCoord": 1}})
+    m = khr_texture_transform.matrix(ref)
+    uv = m @ np.array([1.0, 0.0, 1.0])  # scale -> (2, 0); rotate by +90 deg (glTF's clockwise UV rotation) -> (0, -2); offset
+    np.testing.assert_allclose(uv[:2], [0.5, -1.75], atol=1e-12)
+    assert khr_texture_transform.tex_coord(ref) == 1
+    assert khr_texture_transform.tex_coord(TextureRef(index=0, tex_coord=1)) == 1
+    np.testing.assert_array_equal(khr_texture_transform.matrix(None), np.eye(3))
