@@ -14,7 +14,3 @@ class InputError(Exception):
         self.message = message
         text = f"{self.source}: {place}: {message}" if place else f"{self.source}: {message}"
         super().__init__(text)
-
-
-class GateFailure(Exception):
-    """A budget gate or an image diff failed (exit code 1)."""

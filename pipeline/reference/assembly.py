@@ -137,8 +137,6 @@ def build_asset(parts: list[Part], bones) -> Asset:
             asset.nodes[first + bi[b.parent]].children.append(first + bi[b.name])
     root.children.append(first + bi["hips"])
     joints = [first + i for i in range(len(bones))]
-    world = asset.world_matrices() if False else None
-    _ = world
     ibm = np.tile(np.eye(4), (len(bones), 1, 1))
     for i, b in enumerate(bones):
         ibm[i, :3, 3] = -b.head.astype(np.float32).astype(np.float64)

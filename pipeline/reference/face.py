@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.reference import sdf as S
-from pipeline.reference.geometry import Part, ribbons, superellipsoid, tubes, vertex_normals
+from pipeline.reference.geometry import Part, ribbons, superellipsoid, tubes
 from pipeline.reference.skeleton import EYE_OFFSET, EYE_RADIUS, HEAD_ORIGIN
 
 MORPHS = ("blink_L", "blink_R", "brow_raise", "brow_furrow", "squint")
@@ -104,10 +104,6 @@ def head_local_sdf(q):
         d = np.maximum(d, -S.sphere(q, c, R_IN))
     d = np.maximum(d, -(q[:, 1] + 0.178))  # cut under the sweater collar
     return d
-
-
-def head_sdf(p):
-    return head_local_sdf(p - HEAD_ORIGIN)
 
 
 # ------------------------------------------------------------------ morph fields
@@ -304,11 +300,6 @@ def build_brows(segments=24, across=3) -> Part:
     uv = np.concatenate([pieces[0][2], pieces[1][2]])
     part = Part("Eyebrows", "brow", v + HEAD_ORIGIN, f, uv)
     part.morphs = face_morphs(v)
-    return part
-
-
-def finish_normals(part: Part) -> Part:
-    part.normals = vertex_normals(part.positions, part.faces)
     return part
 
 

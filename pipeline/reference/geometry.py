@@ -185,13 +185,3 @@ def fix_seam(v, f, uv, period=1.0, axis=0):
     uv2[:, axis] += period
     origin = np.concatenate([np.arange(len(v)), src])
     return np.concatenate([v, v[src]]), f, np.concatenate([uv, uv2]), origin
-
-
-def orient_outward(v, f, center):
-    """Flip faces whose normal points toward ``center`` (for closed convex-ish pieces)."""
-    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
-    n = np.cross(b - a, c - a)
-    out = np.einsum("ij,ij->i", n, (a + b + c) / 3 - center)
-    f = f.copy()
-    f[out < 0] = f[out < 0][:, ::-1]
-    return f

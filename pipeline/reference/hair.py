@@ -75,7 +75,7 @@ def comb(p, n, root):
 
 def _resample(paths, m):
     """Resample ``(k, c, 3)`` coarse strand paths to ``m`` points by a cubic spline in arc length."""
-    from scipy.interpolate import CubicSpline
+    from scipy.interpolate import CubicSpline  # lazy: scipy.interpolate takes ~1 s to import
 
     seglen = np.linalg.norm(np.diff(paths, axis=1), axis=2)
     s = np.concatenate([np.zeros((len(paths), 1)), np.cumsum(seglen, axis=1)], axis=1)

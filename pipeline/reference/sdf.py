@@ -12,7 +12,9 @@ near the surface, which is all marching cubes needs.
 
 from __future__ import annotations
 
+import fast_simplification
 import numpy as np
+from skimage.measure import marching_cubes
 
 
 def sphere(p, c, r):
@@ -76,12 +78,6 @@ def rot_y(deg):
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-def rot_z(deg):
-    t = np.radians(deg)
-    c, s = np.cos(t), np.sin(t)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
 def gradient(f, p, h=2e-4):
     """Central-difference gradient of a field ``f`` at points ``p``."""
     g = np.zeros_like(p)
@@ -118,8 +114,7 @@ def mesh_sdf(f, lo, hi, h, band_cells=2.0, coarse=4):
     -------
     verts : (n, 3) float64, faces : (m, 3) int64, outward-facing (counter-clockwise).
     """
-    from scipy.ndimage import zoom
-    from skimage.measure import marching_cubes
+    from scipy.ndimage import zoom  # lazy: scipy.ndimage takes > 0.5 s to import
 
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
@@ -150,7 +145,7 @@ def signed_volume(v, f):
 
 def largest_component(v, f):
     """Keep the biggest connected piece (marching cubes can leave specks in thin areas)."""
-    from scipy.sparse import coo_matrix
+    from scipy.sparse import coo_matrix  # lazy: scipy.sparse.csgraph takes ~0.5 s to import
     from scipy.sparse.csgraph import connected_components
 
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
@@ -166,7 +161,7 @@ def largest_component(v, f):
 
 def taubin(v, f, iters=6, lam=0.5, mu=-0.53):
     """Taubin smoothing: removes marching-cubes terracing without shrinking the shape."""
-    from scipy.sparse import coo_matrix, diags
+    from scipy.sparse import coo_matrix, diags  # lazy, as above
 
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
     e = np.concatenate([e, e[:, ::-1]])
@@ -195,8 +190,6 @@ def mesh_surface(f, lo, hi, h, target):
 
 def simplify_to(v, f, target):
     """Decimate to ``target`` triangles with fast_simplification (deterministic)."""
-    import fast_simplification
-
     if len(f) <= target:
         return v, f
     v = taubin(v, f)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pipeline.reference.face import MOUTH_Y, uv_to_head
 from pipeline.texture.images import encode_png
 
 SKIN = np.array([0.80, 0.60, 0.50])
@@ -19,7 +20,7 @@ HAIR = np.array([0.23, 0.14, 0.08])
 
 def value_noise(rng, shape, cells, octaves=3, periodic=True):
     """Smooth fractal noise in [0, 1] (bicubic upsampled random grids)."""
-    from scipy.ndimage import zoom
+    from scipy.ndimage import zoom  # lazy: scipy.ndimage takes > 0.5 s to import
 
     h, w = shape
     out = np.zeros(shape)
@@ -51,8 +52,6 @@ def _soft(d, edge, width):
 
 def skin_atlas(rng, size=512) -> bytes:
     """``(size, 2 size)``: left half the face (front projection), right half plain skin."""
-    from pipeline.reference.face import MOUTH_Y, uv_to_head
-
     h, w = size, 2 * size
     n = value_noise(rng, (h, w), (6, 12), octaves=4)
     fine = value_noise(rng, (h, w), (48, 96), octaves=2)

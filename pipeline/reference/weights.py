@@ -95,10 +95,3 @@ def rigid(n, joint):
     w = np.zeros((n, 4))
     w[:, 0] = 1.0
     return j, w
-
-
-def blend(n, pairs):
-    """Weights from explicit per-vertex fields: ``pairs`` is a list of (joint, (n,) weight)."""
-    W = np.stack([w for _, w in pairs], axis=1)
-    ids = np.array([j for j, _ in pairs])
-    return top_k(W, ids)
