@@ -26,9 +26,6 @@ import re
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from pipeline.gltf.asset import Asset, SubMesh
 
@@ -337,6 +334,9 @@ def card_mesh(cards: list[Card], size: int) -> dict[str, np.ndarray]:
 # ------------------------------------------------------------------ finding things
 def connected_faces(tris: np.ndarray, n_vertices: int) -> np.ndarray:
     """Component label per triangle (triangles sharing a vertex are connected)."""
+    from scipy.sparse import coo_matrix  # lazy: scipy.sparse.csgraph adds ~0.15 s to loading the ops
+    from scipy.sparse.csgraph import connected_components
+
     t = len(tris)
     rows = np.repeat(np.arange(t), 3)
     m = coo_matrix((np.ones(3 * t), (rows, tris.reshape(-1))), shape=(t, n_vertices)).tocsr()
@@ -600,6 +600,8 @@ def arch_forward(points: np.ndarray, frame: FaceFrame) -> np.ndarray:
 def _envelope_grid(phi_n: np.ndarray, s: np.ndarray, rho: np.ndarray, cols: int, rows: int) -> np.ndarray:
     """Outer radius per grid node: the maximum over the points in the node's cell
     (the labial surface), holes filled from the nearest filled cell, lightly smoothed."""
+    from scipy import ndimage  # lazy: scipy.ndimage adds ~0.3 s to loading the ops (every recipe load)
+
     ci = np.clip(np.rint(phi_n * cols).astype(int), 0, cols)
     ri = np.clip(np.rint(s * rows).astype(int), 0, rows)
     ok = (s >= -0.5 / rows) & (s <= 1 + 0.5 / rows)
@@ -627,6 +629,8 @@ def _occlusal_rows(phi_n, s, rho, y, cols: int, n: int, r_edge: np.ndarray, y_ed
     the now vertical card normal, land on the crown tops.  Returns two
     ``(n, cols + 1)`` arrays.
     """
+    from scipy import ndimage  # lazy, as above
+
     ci = np.clip(np.rint(phi_n * cols).astype(int), 0, cols)
     near = (s >= 0.5) if sign > 0 else (s <= 0.5)
     r_in = np.full(cols + 1, np.nan)

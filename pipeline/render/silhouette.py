@@ -15,7 +15,6 @@ compared, so masks of "before" and "after" are pixel-aligned.  glTF avatars face
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from pipeline.render.backend import offscreen, pyrender_module
 
@@ -108,6 +107,8 @@ def _both_windings(t) -> np.ndarray:
 
 def boundary(mask: np.ndarray) -> np.ndarray:
     """Outline pixels: inside the mask with a 4-neighbour outside it."""
+    from scipy import ndimage  # lazy: scipy.ndimage adds ~0.3 s to loading the ops (every recipe load)
+
     return mask & ~ndimage.binary_erosion(mask, border_value=0)
 
 
@@ -129,6 +130,8 @@ def compare_masks(a: np.ndarray, b: np.ndarray) -> dict:
     elif not ba.any() or not bb.any():
         dev = float(np.hypot(*a.shape))
     else:
+        from scipy import ndimage  # lazy, as above
+
         da = ndimage.distance_transform_edt(~ba)
         db = ndimage.distance_transform_edt(~bb)
         dev = float(max(db[ba].max(), da[bb].max()))

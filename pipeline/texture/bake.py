@@ -23,7 +23,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from pipeline.mesh.cardfit import Card
 from pipeline.texture.images import linear_to_srgb, srgb_to_linear
@@ -169,6 +168,8 @@ def hit_colour(src: BakeSource, tri: np.ndarray, loc: np.ndarray) -> np.ndarray:
 
 def dilate(rgba: np.ndarray) -> np.ndarray:
     """Give every transparent texel the colour of its nearest opaque-ish texel."""
+    from scipy import ndimage  # lazy: scipy.ndimage adds ~0.3 s to loading the ops (every recipe load)
+
     empty = rgba[..., 3] <= 0
     if not empty.any() or empty.all():
         return rgba
