@@ -19,7 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.anim.interp import EASINGS
 from pipeline.errors import InputError
+from pipeline.render.rigs import DEFAULT_RIG
 
 
 def register(sub) -> None:
@@ -30,11 +32,11 @@ def register(sub) -> None:
     p.add_argument("--no-spine", action="store_true", help="disable the automatic spine and shoulder extension")
     p.add_argument("--no-noise", action="store_true", help="disable held-posture noise")
     p.add_argument("--no-stagger", action="store_true", help="disable staggered onsets")
-    p.add_argument("--interp", default="ease", choices=["ease", "cubic", "linear", "ik"], help="interpolation (default ease)")
+    p.add_argument("--interp", default=EASINGS[0], choices=[*EASINGS, "ik"], help=f"interpolation (default {EASINGS[0]})")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second (default 30)")
     p.add_argument("--size", type=int, default=384, help="frame edge in pixels (default 384)")
     p.add_argument("--view", default="upper_body", help="camera view (default upper_body)")
-    p.add_argument("--rig", default="three_point_fill", help="lighting rig (default three_point_fill)")
+    p.add_argument("--rig", default=DEFAULT_RIG, help=f"lighting rig (default {DEFAULT_RIG})")
     p.add_argument("--seed", type=int, default=7, help="noise seed (default 7)")
     p.add_argument("--bone-map", default=None, help="role=node overrides, comma separated (e.g. chest=spine03)")
     p.add_argument("--every", type=int, default=1, help="render every Nth frame only (default 1)")

@@ -3,10 +3,11 @@
 Fixtures
 --------
 ``avatar_render``
-    ``avatar_render(asset_or_path, view="face", rig="three_point_fill", size=256,
-    supersample=2, pose="rest") -> (H, W, 3) uint8``: a headless render.
+    ``avatar_render(asset_or_path, view="face", rig=None, size=None, supersample=None,
+    pose="rest") -> (H, W, 3) uint8``: a headless render; ``None`` takes the validation
+    defaults (``three_point_fill``, 256 px, 2x supersampling) from :mod:`pipeline.render`.
 ``golden_image``
-    ``golden_image.check(image, name, fail=0.016, failpercent=1.0, hardfail=None,
+    ``golden_image.check(image, name, fail=None, failpercent=None, hardfail=None,
     flip_max=None)``: compare with the golden ``<test dir>/<test module>/<name>.png``.
     On a mismatch it writes ``<name>.obtained.png`` and ``<name>.diff.png`` beside the
     golden and fails with the numbers.  A missing golden is created and the test fails
@@ -49,12 +50,20 @@ class GoldenImage:
             raise ValueError(f"golden_image: name {name!r} must be a plain file stem (letters, digits, _ . - @ =)")
         return self.folder / f"{name}.png"
 
-    def check(self, image, name: str, fail: float = 0.016, failpercent: float = 1.0, hardfail: float | None = None, flip_max: float | None = None) -> dict:
-        """Assert ``image`` matches the golden ``name``; returns the comparison numbers."""
+    def check(self, image, name: str, fail: float | None = None, failpercent: float | None = None, hardfail: float | None = None, flip_max: float | None = None) -> dict:
+        """Assert ``image`` matches the golden ``name``; returns the comparison numbers.
+
+        ``fail``/``failpercent`` default to idiff's thresholds in :mod:`pipeline.render.imgdiff`
+        (resolved here, not in the signature: the plugin loads in every pytest session and
+        must not import the renderer until a test asks for it).
+        """
         import numpy as np
 
-        from pipeline.render.imgdiff import as_float_rgb, compare_images, diff_image, flip_map
+        from pipeline.render.imgdiff import DEFAULT_FAIL, DEFAULT_FAILPERCENT, as_float_rgb, compare_images, diff_image, flip_map
         from pipeline.texture.images import write_rgba
+
+        fail = DEFAULT_FAIL if fail is None else fail
+        failpercent = DEFAULT_FAILPERCENT if failpercent is None else failpercent
 
         golden = self.path(name)
         obtained = golden.with_name(f"{name}.obtained.png")
@@ -105,10 +114,15 @@ def golden_image(request) -> GoldenImage:
 def avatar_render():
     """Render an asset (``Asset`` or path) headless; see the module docstring."""
 
-    def _render(asset, view: str = "face", rig: str = "three_point_fill", size: int = 256, supersample: int = 2, pose: str = "rest", frame=None):
+    def _render(asset, view: str = "face", rig: str | None = None, size: int | None = None, supersample: int | None = None, pose: str = "rest", frame=None):
         from pipeline.anim.posespec import resolve_pose_spec
         from pipeline.gltf import io as gltf_io
         from pipeline.render import render_asset
+        from pipeline.render.cameras import SUPERSAMPLE, VALIDATION_SIZE
+        from pipeline.render.rigs import DEFAULT_RIG
+
+        rig, size = rig or DEFAULT_RIG, size or VALIDATION_SIZE
+        supersample = SUPERSAMPLE if supersample is None else supersample
 
         if isinstance(asset, (str, Path)):
             asset = gltf_io.load(asset)

@@ -10,17 +10,17 @@ from pipeline.errors import InputError
 
 
 def register(sub) -> None:
-    from pipeline.render.cameras import VIEWS
+    from pipeline.render.cameras import RENDER_SIZE, SUPERSAMPLE, VIEWS
     from pipeline.render.imgdiff import DEFAULT_FAIL, DEFAULT_FAILPERCENT
-    from pipeline.render.rigs import RIGS
+    from pipeline.render.rigs import DEFAULT_RIG, RIGS
 
     p = sub.add_parser("render", help="Render named views of a glTF/GLB headless; writes DIR/<view>.png.")
     p.add_argument("file")
     p.add_argument("--view", default="face", help=f"Comma-separated views: {', '.join(VIEWS)}, or 'all' (default face).")
-    p.add_argument("--rig", default="three_point_fill", help=f"Lighting rig: {', '.join(RIGS)} (default three_point_fill).")
+    p.add_argument("--rig", default=DEFAULT_RIG, help=f"Lighting rig: {', '.join(RIGS)} (default {DEFAULT_RIG}).")
     p.add_argument("--out", required=True, help="Output folder.")
-    p.add_argument("--size", type=int, default=512, help="Image edge in pixels (default 512).")
-    p.add_argument("--supersample", type=int, default=2, help="Render at size x N and box-filter down (default 2).")
+    p.add_argument("--size", type=int, default=RENDER_SIZE, help=f"Image edge in pixels (default {RENDER_SIZE}).")
+    p.add_argument("--supersample", type=int, default=SUPERSAMPLE, help=f"Render at size x N and box-filter down (default {SUPERSAMPLE}).")
     p.add_argument("--pose", default="rest", help="'rest', morph weights 'blink_L=1,blink_R=1', or a named sign pose 'THINK@0.5'.")
     p.add_argument("--time", action="store_true", help="Also measure the median ms per frame of every rig.")
     p.add_argument("--json", action="store_true", help="Print {file, rig, images, timings} as JSON.")
@@ -42,7 +42,7 @@ def cmd_render(args) -> int:
     from pipeline.anim.posespec import resolve_pose_spec
     from pipeline.gltf import io as gltf_io
     from pipeline.render import render_views, time_rig
-    from pipeline.render.cameras import VIEWS
+    from pipeline.render.cameras import VALIDATION_SIZE, VIEWS
     from pipeline.render.rigs import RIGS
     from pipeline.texture.images import write_rgba
 
@@ -68,7 +68,7 @@ def cmd_render(args) -> int:
         write_rgba(tmp, im)
         tmp.replace(path)
         written[v] = str(path)
-    timings = [time_rig(asset, r, size=min(args.size, 256)) for r in RIGS] if args.time else []
+    timings = [time_rig(asset, r, size=min(args.size, VALIDATION_SIZE)) for r in RIGS] if args.time else []
     if args.json:
         print(json.dumps({"file": args.file, "rig": args.rig, "pose": args.pose, "images": written, "timings": timings}, indent=2))
     else:

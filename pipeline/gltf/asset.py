@@ -25,10 +25,6 @@ from typing import Any
 import numpy as np
 
 
-def _f32(a) -> np.ndarray:
-    return np.ascontiguousarray(a, dtype=np.float32)
-
-
 @dataclass
 class TextureRef:
     """A material's reference to a texture (glTF ``textureInfo``)."""
