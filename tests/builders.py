@@ -8,7 +8,7 @@ import struct
 
 import numpy as np
 
-from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, Texture
+from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, Texture, trs_matrix
 from pipeline.texture import atlas as atl
 from pipeline.texture.images import encode_png
 
@@ -62,6 +62,21 @@ def skinned_strip() -> Asset:
     a.skins = [Skin(joints=[1, 2], inverse_bind_matrices=ibm, skeleton=1, name="skin")]
     a.scenes = [{"name": "Scene", "nodes": [0]}]
     a.scene = 0
+    return a
+
+
+def strip_with_second_skin() -> Asset:
+    """:func:`skinned_strip` plus a node ``tip`` and a second skin over ``child`` and ``tip``.
+
+    The second skin binds ``child`` 0.2 m shifted from the first skin's bind, so merging
+    must pick one bind per joint; meshes using it are left to the caller.
+    """
+    a = skinned_strip()
+    a.nodes.append(Node(name="tip", translation=(0, 0.4, 0)))
+    a.nodes[2].children.append(4)
+    shift = trs_matrix(t=(0.0, 0.0, 0.2))
+    ibm = np.array([a.skins[0].inverse_bind_matrices[1] @ shift, np.linalg.inv(a.world_matrices()[4]) @ shift])
+    a.skins.append(Skin(joints=[2, 4], inverse_bind_matrices=ibm, name="second"))
     return a
 
 

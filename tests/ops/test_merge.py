@@ -7,10 +7,10 @@ import pytest
 
 from pipeline.anim.skinning import posed_positions
 from pipeline.gltf import io as gltf_io
-from pipeline.gltf.asset import Animation, AnimationChannel, AnimationSampler, Material, Mesh, Node, Primitive, Skin, TextureRef, trs_matrix
+from pipeline.gltf.asset import Animation, AnimationChannel, AnimationSampler, Material, Mesh, Node, Primitive, TextureRef, trs_matrix
 from pipeline.ops import load_ops, merge
 from pipeline.ops.base import OpContext
-from tests.builders import grid, skinned_strip
+from tests.builders import grid, skinned_strip, strip_with_second_skin
 
 
 def _run(asset, **kw):
@@ -171,13 +171,7 @@ def test_morph_targets_merge_by_name_with_positions_and_normals():
 
 
 def test_two_skins_become_one_joint_list():
-    a = skinned_strip()
-    # a second skin over the same joints plus a new one, bound with a shifted bind pose
-    a.nodes.append(Node(name="tip", translation=(0, 0.4, 0)))
-    a.nodes[2].children.append(4)
-    shift = trs_matrix(t=(0.0, 0.0, 0.2))
-    ibm = np.array([a.skins[0].inverse_bind_matrices[1] @ shift, np.linalg.inv(a.world_matrices()[4]) @ shift])
-    a.skins.append(Skin(joints=[2, 4], inverse_bind_matrices=ibm, name="second"))
+    a = strip_with_second_skin()
     pos, uv, tris = grid(2, 4)
     n = len(pos)
     pos = pos - np.float32([0, 0, 0.2])  # bind-space positions for the shifted bind

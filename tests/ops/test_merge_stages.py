@@ -15,10 +15,9 @@ from pipeline.gltf.asset import (
     Primitive,
     Skin,
     TextureRef,
-    trs_matrix,
 )
 from pipeline.ops import merge
-from tests.builders import add_texture, box_asset, grid, pattern, quantised, skinned_strip
+from tests.builders import add_texture, box_asset, grid, pattern, quantised, skinned_strip, strip_with_second_skin
 
 
 def _grid_prim(material: int, normals: bool = True) -> Primitive:
@@ -44,12 +43,7 @@ def _rig() -> Asset:
 
 def _two_skins() -> Asset:
     """Skinned strip + ``Second``, skinned by a second skin over ``child`` (bound 0.2 m shifted) and a new ``tip``."""
-    a = skinned_strip()
-    a.nodes.append(Node(name="tip", translation=(0, 0.4, 0)))
-    a.nodes[2].children.append(4)
-    shift = trs_matrix(t=(0.0, 0.0, 0.2))
-    ibm = np.array([a.skins[0].inverse_bind_matrices[1] @ shift, np.linalg.inv(a.world_matrices()[4]) @ shift])
-    a.skins.append(Skin(joints=[2, 4], inverse_bind_matrices=ibm, name="second"))
+    a = strip_with_second_skin()
     prim = _grid_prim(0)
     n = prim.vertex_count
     prim.attributes["JOINTS_0"] = np.tile(np.array([[0, 1, 0, 0]], np.uint16), (n, 1))
