@@ -362,6 +362,12 @@ def _meshlab(prim: Primitive, tris: np.ndarray, target: int, lock_borders: bool,
     return np.asarray(src, dtype=np.int64), positions, out_tris, overrides
 
 
+#: fast-simplification's ``agg`` (0 careful and slow, 10 fast; meshlab's quality threshold is
+#: ``1 - agg/10``), the default of :func:`decimate_primitive` and of the ops that decimate.
+DEFAULT_AGGRESSIVENESS = 7.0
+#: surface samples per side for the Hausdorff error of :func:`decimate_primitive`.
+DEFAULT_ERROR_SAMPLES = 10000
+
 #: meshoptimizer attribute weights, relative to positions (which the simplifier scales to
 #: a unit extent).  gltfpack weighs normals 0.5; 0.25 for normals and UVs measured lower
 #: sampled Hausdorff error than gltfpack on MakeHuman Body/Hair and the reference
@@ -485,9 +491,9 @@ def decimate_primitive(
     lock_borders: bool = False,
     lock_seams: bool = False,
     lock_materials: bool = False,
-    aggressiveness: float = 7.0,
+    aggressiveness: float = DEFAULT_AGGRESSIVENESS,
     locked_positions: np.ndarray | None = None,
-    error_samples: int = 10000,
+    error_samples: int = DEFAULT_ERROR_SAMPLES,
     seed: int = 0,
     guide_positions: np.ndarray | None = None,
 ) -> tuple[Primitive, dict]:

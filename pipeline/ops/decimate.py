@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from pipeline.gltf.asset import Asset, SubMesh
-from pipeline.mesh.decimation import DecimationError, decimate_primitive, deformation_guide
+from pipeline.mesh.decimation import DEFAULT_AGGRESSIVENESS, DEFAULT_ERROR_SAMPLES, DecimationError, decimate_primitive, deformation_guide
 from pipeline.ops.base import OpContext, OpError, StepOptions
 
 NAME = "decimate"
@@ -38,13 +38,13 @@ class Options(StepOptions):
     lock_borders: bool = Field(False, description="Keep open-border vertices fixed (card and strip outlines). Default false.")
     lock_seams: bool = Field(False, description="Keep UV-seam vertices fixed (implies fixed open borders with the fast backend). Default false.")
     lock_materials: bool = Field(False, description="Keep vertices shared with primitives of another material in the same mesh fixed. Default false.")
-    aggressiveness: float = Field(7.0, ge=0, le=10, description="fast-simplification's agg (0 careful and slow, 10 fast); meshlab quality threshold 1 - agg/10. Default 7.")
+    aggressiveness: float = Field(DEFAULT_AGGRESSIVENESS, ge=0, le=10, description="fast-simplification's agg (0 careful and slow, 10 fast); meshlab quality threshold 1 - agg/10. Default 7.")
     pose_aware: bool = Field(
         False,
         description="Choose collapses on a stress pose (every joint bent by stress_angle degrees, every morph at 1) and replay them on the rest shape (fast backend). Measured on MakeHuman's Body it did not lower posed error, so it is off by default. Default false.",
     )
     stress_angle: float = Field(35.0, ge=0, le=90, description="Bend per joint of the stress pose, in degrees. Default 35.")
-    error_samples: int = Field(10000, ge=100, description="Surface samples per side for the Hausdorff error. Default 10000.")
+    error_samples: int = Field(DEFAULT_ERROR_SAMPLES, ge=100, description="Surface samples per side for the Hausdorff error. Default 10000.")
 
     @model_validator(mode="after")
     def _one_target(self):

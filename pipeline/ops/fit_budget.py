@@ -33,10 +33,13 @@ from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.gltf.select import names_match
 from pipeline.gltf.stats import totals
 from pipeline.mesh.decimation import DecimationError, decimate_primitive
+from pipeline.ops import decimate
 from pipeline.ops import guarded_decimate as gd
 from pipeline.ops.base import OpContext, OpError, StepOptions
+from pipeline.render.coverage import COVERAGE_SIZE, coverage  # pyrender itself is imported only when rendering
 
 NAME = "fit_budget"
+_DECIMATE = decimate.Options.model_fields
 
 
 class Options(StepOptions):
@@ -52,13 +55,13 @@ class Options(StepOptions):
     )
     default_importance: float = Field(1.0, gt=0, description="Importance of parts no `importance` entry matches. Default 1.")
     views: list[str] = Field(default_factory=lambda: ["face", "upper_body", "full"], description="Views whose visible pixels weight the allocation.")
-    coverage_size: int = Field(256, ge=32, le=2048, description="Resolution of the coverage renders in pixels. Default 256.")
+    coverage_size: int = Field(COVERAGE_SIZE, ge=32, le=2048, description="Resolution of the coverage renders in pixels. Default 256.")
     exponent: float = Field(0.5, ge=0, le=2, description="Exponent on pixels-per-triangle in the salience. 0 ignores coverage. Default 0.5.")
     min_ratio: float = Field(0.05, gt=0, le=1, description="No part is reduced below this fraction of its triangles. Default 0.05.")
     guarded: list[str] = Field(default_factory=list, description="Selectors of parts reduced under the silhouette guard (e.g. hair).")
-    backend: Literal["fast", "meshlab", "meshopt"] = Field("fast", description="Decimation backend (see decimate). Default fast.")
-    lock_borders: bool = Field(False, description="Keep open borders fixed while decimating. Default false.")
-    lock_seams: bool = Field(False, description="Keep UV-seam vertices fixed. Default false.")
+    backend: decimate.Backend = Field(_DECIMATE["backend"].default, description="Decimation backend (see decimate). Default fast.")
+    lock_borders: bool = Field(_DECIMATE["lock_borders"].default, description="Keep open borders fixed while decimating. Default false.")
+    lock_seams: bool = Field(_DECIMATE["lock_seams"].default, description="Keep UV-seam vertices fixed. Default false.")
 
     @model_validator(mode="after")
     def _one_budget(self):
@@ -147,8 +150,6 @@ def _coverage_pixels(asset: Asset, parts: list[SubMesh], options: Options) -> di
     """
     cov_px = {sm.name: 0 for sm in parts}
     if options.exponent > 0 and options.views:
-        from pipeline.render.coverage import coverage  # pyrender/OpenGL: only when rendering
-
         cov = coverage(asset, options.views, options.coverage_size, subs=parts)
         for per_view in cov.values():
             for name, px in per_view.items():

@@ -62,6 +62,7 @@ from pipeline.texture.images import encode_png
 
 NAME = "merge"
 TRANSFORM_PATHS = ("translation", "rotation", "scale", "matrix")
+_ATLAS = atl.AtlasOptions  # the atlas defaults, defined once there (dataclass: class attributes)
 
 
 class Options(StepOptions):
@@ -69,37 +70,37 @@ class Options(StepOptions):
 
     op: Literal["merge"] = Field(description="Merge sub-meshes into one draw call per render state (alpha mode, double-sided, skinned).")
     atlas: bool = Field(True, description="Build a texture atlas so different materials merge. If false, only parts sharing a material merge. Default true.")
-    max_atlas_size: int = Field(2048, ge=16, le=16384, description="Largest atlas side in texels (power of two chosen up to this). Default 2048.")
-    padding: int = Field(16, ge=0, le=256, description="Gutter in texels around each chart, filled with the chart's own content; 16 keeps mip level 3 free of bleeding. Default 16.")
+    max_atlas_size: int = Field(_ATLAS.max_size, ge=16, le=16384, description="Largest atlas side in texels (power of two chosen up to this). Default 2048.")
+    padding: int = Field(_ATLAS.padding, ge=0, le=256, description="Gutter in texels around each chart, filled with the chart's own content; 16 keeps mip level 3 free of bleeding. Default 16.")
     min_density: float = Field(
-        1.0, gt=0, le=1, description="Smallest texel density ratio (atlas/source, linear) accepted for a smaller atlas; below it the largest size is used. Default 1.0."
+        _ATLAS.min_density, gt=0, le=1, description="Smallest texel density ratio (atlas/source, linear) accepted for a smaller atlas; below it the largest size is used. Default 1.0."
     )
-    square_atlas: bool = Field(False, description="Force a square atlas (Ready Player Me wants square power-of-two textures). Default false (2:1 allowed).")
+    square_atlas: bool = Field(_ATLAS.square, description="Force a square atlas (Ready Player Me wants square power-of-two textures). Default false (2:1 allowed).")
     box_max_tiles: float = Field(
-        4.0, gt=0, description="UV area in tiles above which a repeating (wrapping) source is unwrapped with xatlas and its pattern baked, instead of boxed. Default 4."
+        _ATLAS.box_max_tiles, gt=0, description="UV area in tiles above which a repeating (wrapping) source is unwrapped with xatlas and its pattern baked, instead of boxed. Default 4."
     )
     repeat_priority: bool = Field(
-        True,
+        _ATLAS.repeat_priority,
         description="When the atlas is full, parts that fit in one texture tile (face, eyes, hands) keep their texel density and baked-out repeating "
         "patterns (knit unwrapped over hundreds of tiles) take the space left, at a lower density (see the texel-density report). If false, one "
         "uniform scale for all. Default true.",
     )
     mip_padding: int = Field(
-        64,
+        _ATLAS.mip_padding,
         ge=0,
         le=512,
         description="Widest gutter (texels) tried for boxed charts, halving down to `padding`, taken where it costs no density: a small texture "
         "seen at deep mips (eye, teeth) then averages only itself, as in the source. Default 64.",
     )
     mip_align: int = Field(
-        64,
+        _ATLAS.mip_align,
         ge=0,
         le=1024,
         description="Boxes stored at a whole mip level (density 1, 1/2, ...) are texel copies placed so the source's texel grid is aligned to "
         "this many atlas texels: the atlas's mips then average the same texels as the source's. 0 disables. Default 64.",
     )
     overdense: float = Field(
-        2.0,
+        _ATLAS.overdense,
         ge=0,
         description="Boxed parts with more than this many times the texels per metre of the densest large part (the head's skin) are stored at "
         "the power-of-two density that brings them under it (eyelashes, eyes: seen only at deep mips, which otherwise reach past their gutter). "

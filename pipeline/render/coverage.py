@@ -17,8 +17,11 @@ from pipeline.render.backend import offscreen, pyrender_module
 from pipeline.render.cameras import avatar_frame, view_camera
 from pipeline.render.scene import posed_vertices
 
+COVERAGE_SIZE = 256
+"""Default image edge in pixels of a coverage render (and of ``fit_budget``'s ``coverage_size``)."""
 
-def coverage(asset: Asset, views: list[str], size: int = 256, subs: list[SubMesh] | None = None) -> dict[str, dict[str, int]]:
+
+def coverage(asset: Asset, views: list[str], size: int = COVERAGE_SIZE, subs: list[SubMesh] | None = None) -> dict[str, dict[str, int]]:
     """``{view: {sub-mesh name: visible pixels}}`` at ``size`` x ``size`` per view.
 
     Cameras are placed from ``asset`` itself (see :mod:`pipeline.render.cameras`).
