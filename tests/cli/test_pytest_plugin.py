@@ -27,25 +27,19 @@ def test_box(avatar_render, golden_image):
 '''
 
 
-def test_golden_lifecycle(pytester, skinned_asset):
-    # pytester's in-process runs drop modules first imported inside them; import the GL
-    # stack (and make its context) out here so every inner run shares one, as a real run would
-    # (OpenImageIO, a nanobind extension, aborts the process when imported twice)
-    import OpenImageIO  # noqa: F401
-
-    import pipeline.render.imgdiff  # noqa: F401
-    from pipeline.render import render_asset
-
-    render_asset(skinned_asset, "full", size=16)
+def test_golden_lifecycle(pytester):
+    # The inner runs go in subprocesses: pytester's in-process runs drop the modules first
+    # imported inside them, which leaves this process's GL renderer with pyrender classes
+    # that later renders no longer match (shadow maps are then never made).
     pytester.makepyfile(test_avatar=TEST_MODULE)
     golden = pytester.path / "test_avatar" / "box_three_quarter.png"
 
-    r = pytester.runpytest("-q", "-p", "no:cacheprovider")
+    r = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider")
     r.assert_outcomes(failed=1)
     assert golden.is_file(), "a missing golden is created"
     r.stdout.fnmatch_lines(["*was missing and has been created*"])
 
-    pytester.runpytest("-q", "-p", "no:cacheprovider").assert_outcomes(passed=1)
+    pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider").assert_outcomes(passed=1)
 
     # spoil the golden: the test fails and leaves obtained + diff beside it
     from pipeline.texture.images import read_rgba, write_rgba
@@ -54,19 +48,19 @@ def test_golden_lifecycle(pytester, skinned_asset):
     bad = good.copy()
     bad[:24, :24, :3] = 1.0
     write_rgba(golden, bad)
-    r = pytester.runpytest("-q", "-p", "no:cacheprovider")
+    r = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider")
     r.assert_outcomes(failed=1)
     r.stdout.fnmatch_lines(["*differs from golden*--update-golden*"])
     obtained, diff = golden.with_name("box_three_quarter.obtained.png"), golden.with_name("box_three_quarter.diff.png")
     assert obtained.is_file() and diff.is_file()
     assert np.abs(read_rgba(obtained) - good).max() < 1e-6, "obtained is the fresh render"
 
-    r = pytester.runpytest("-q", "-p", "no:cacheprovider", "--update-golden")
+    r = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider", "--update-golden")
     r.assert_outcomes(failed=1)
     r.stdout.fnmatch_lines(["*rewritten (--update-golden)*"])
     assert np.abs(read_rgba(golden) - good).max() < 1e-6
     assert not obtained.exists() and not diff.exists()
-    pytester.runpytest("-q", "-p", "no:cacheprovider").assert_outcomes(passed=1)
+    pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider").assert_outcomes(passed=1)
 
 
 def test_plugin_is_registered_and_option_exists(pytester):
