@@ -122,12 +122,9 @@ def check_budget(asset_or_path, preset: str | None = None, recipe=None) -> list[
     if preset is not None:
         spec, source = BudgetSpec(preset=preset), "preset"
     else:
-        from pipeline.recipe.schema import load_recipe
+        from pipeline.recipe.schema import load_budget
 
-        rec, _ = load_recipe(recipe)
-        if rec.budget is None:
-            raise InputError(recipe, "budget", "recipe has no [budget] section")
-        spec, source = rec.budget, str(recipe)
+        spec, source = load_budget(recipe), str(recipe)
     asset, _ = _asset(asset_or_path)
     return check(asset, spec, source)
 

@@ -10,7 +10,6 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline.errors import InputError
 from pipeline.files import atomic_write
 from pipeline.gltf import io as gltf_io
 
@@ -35,12 +34,9 @@ def cmd_budget(args) -> int:
         spec = BudgetSpec(preset=args.preset)
         source = "--preset"
     else:
-        from pipeline.recipe.schema import load_recipe
+        from pipeline.recipe.schema import load_budget
 
-        rec, _ = load_recipe(args.recipe)
-        if rec.budget is None:
-            raise InputError(args.recipe, "budget", "recipe has no [budget] section")
-        spec = rec.budget
+        spec = load_budget(args.recipe)
         source = args.recipe
     asset = gltf_io.load(args.file)
     rows = check(asset, spec, source)

@@ -139,6 +139,18 @@ def load_recipe(path) -> tuple[BaseModel, Path]:
     return rec, path.resolve().parent
 
 
+def load_budget(path):
+    """The ``[budget]`` section of the recipe at ``path``, for checking a file against it.
+
+    Raises :class:`InputError` when the recipe has no such section: a gate with nothing to
+    check would pass silently.
+    """
+    rec, _ = load_recipe(path)
+    if rec.budget is None:
+        raise InputError(path, "budget", "recipe has no [budget] section")
+    return rec.budget
+
+
 def resolve_input(rec, base: Path, source: str) -> Path:
     p = (base / rec.input).resolve()
     if not p.is_file():
