@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -23,3 +24,13 @@ def atomic_write(path, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def safe_stem(text: str, fallback: str, keep: str = "_.-") -> str:
+    """``text`` as a file-name stem: runs of other characters become ``_``.
+
+    Report attachments are named after sub-meshes, steps and poses, which may hold spaces,
+    slashes or ``=``; ``keep`` lists the punctuation kept besides letters and digits, and
+    ``fallback`` names a stem that would otherwise be empty.
+    """
+    return re.sub(f"[^A-Za-z0-9{re.escape(keep)}]+", "_", text).strip("_") or fallback

@@ -24,6 +24,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from pipeline.anim.skinning import joint_matrices, posed_positions
+from pipeline.files import safe_stem
 from pipeline.gltf.asset import Asset, Material, Primitive, Sampler, SubMesh, Texture, TextureRef
 from pipeline.gltf.asset import Image as AssetImage
 from pipeline.mesh import cardfit
@@ -232,10 +233,6 @@ def _own_mesh(asset: Asset, sm: SubMesh) -> int:
     return len(asset.meshes) - 1
 
 
-def _safe(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "cards"
-
-
 # ------------------------------------------------------------------------------- op
 def card_submesh(asset: Asset, sm: SubMesh, options: Options, world: np.ndarray | None = None, exclude: set | None = None) -> dict:
     """Replace one sub-mesh's primitive with baked cards; returns its metrics.
@@ -336,7 +333,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         m = card_submesh(asset, sm, options, world, exclude)
         rgba = m.pop("rgba")
         if options.write_textures and ctx.out_dir is not None:
-            name = f"cards_{_safe(sm.name)}.png"
+            name = f"cards_{safe_stem(sm.name, 'cards')}.png"
             ctx.out_dir.mkdir(parents=True, exist_ok=True)
             write_rgba(ctx.out_dir / name, rgba)
             m["texture_file"] = name

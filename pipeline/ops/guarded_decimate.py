@@ -33,14 +33,13 @@ max Hausdorff is already ~0.013 at ratio 0.9, from its thinnest strand cards).
 from __future__ import annotations
 
 import copy
-import re
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from pipeline.anim.skinning import posed_positions
-from pipeline.files import atomic_write
+from pipeline.files import atomic_write, safe_stem
 from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.mesh.decimation import DecimationError, decimate_primitive
 from pipeline.mesh.geom_error import hausdorff
@@ -161,10 +160,6 @@ def _with_primitive(asset: Asset, sm: SubMesh, prim) -> Asset:
     return out
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_") or "mesh"
-
-
 def _attempt(asset: Asset, sm: SubMesh, ratio: float, options: Options, ctx: OpContext, tried: list):
     """Decimate ``sm`` to ``ratio`` and judge it; appends a summary to ``tried``."""
     try:
@@ -239,7 +234,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         if len(inst) > 1:
             row["instances"] = [s.node_path for s in inst]
         if masks is not None and ctx.out_dir is not None:
-            rel = f"{_slug(options.name or NAME)}_{_slug(sm.name)}_silhouette_{res['worst_view']}.png"
+            rel = f"{safe_stem(options.name or NAME, 'mesh')}_{safe_stem(sm.name, 'mesh')}_silhouette_{res['worst_view']}.png"
             path = ctx.out_dir / rel
             path.parent.mkdir(parents=True, exist_ok=True)
             atomic_write(path, encode_png(pair_image(*masks)))

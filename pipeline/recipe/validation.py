@@ -24,13 +24,13 @@ Example::
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from pipeline.anim.posespec import morph_names, resolve_pose_spec
+from pipeline.files import safe_stem
 from pipeline.gltf.asset import Asset
 from pipeline.render import TIMING_FRAMES, render_views, time_rig
 from pipeline.render.cameras import SUPERSAMPLE, VALIDATION_SIZE, avatar_frame, view_camera
@@ -131,10 +131,6 @@ class ValidationOptions(BaseModel):
         return Threshold(**merged)
 
 
-def _slug(s: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "_", s).strip("_") or "pose"
-
-
 # ------------------------------------------------------------------------------ run
 def run_validation(source: Asset, output: Asset, options: ValidationOptions, out_dir: Path) -> list[dict]:
     """Render, diff and judge; write ``validation/*.png`` under ``out_dir``; return rows.
@@ -161,7 +157,7 @@ def run_validation(source: Asset, output: Asset, options: ValidationOptions, out
             cam = view_camera(frame, view)
             masks = region_masks(frame, cam, options.size)
             flip = flip_map(before[view], after[view])
-            stem = f"{view}_{_slug(pose)}"
+            stem = f"{view}_{safe_stem(pose, 'pose', keep='')}"
             images = {k: f"validation/{stem}_{k}.png" for k in ("before", "after", "diff")}
             write_rgba(out_dir / images["before"], before[view])
             write_rgba(out_dir / images["after"], after[view])
