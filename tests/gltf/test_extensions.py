@@ -46,7 +46,7 @@ def test_undeclared_meshopt_buffer_view_is_refused_at_its_place(tmp_path):
 def test_draco_primitive_is_refused_at_its_place(tmp_path):
     doc, blob = to_document(skinned_strip())
     doc["meshes"][0]["primitives"][0]["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}}
-    p = tmp_path / "d.gltf"
+    p = tmp_path / "d.glb"
     p.write_bytes(glb_bytes(doc, blob))
     with pytest.raises(InputError, match=r"meshes\[0\]\.primitives\[0\].*Draco"):
         gltf_io.load(p)
