@@ -53,3 +53,19 @@ def test_validator_catches_errors(validator_ready, tmp_path):
     bad = tmp_path / "bad.glb"
     bad.write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body)
     assert validate(bad)["numErrors"] > 0
+
+
+def test_batch_validator_matches_single_runs(validator_ready, tmp_path):
+    """One Node process for many files gives the same reports, in order, and survives bad files."""
+    from pipeline.gltf.validator import BatchValidator, validate_many
+
+    good = tmp_path / "strip.glb"
+    gltf_io.save(skinned_strip(), good)
+    junk = tmp_path / "junk.glb"
+    junk.write_bytes(b"glTF\x02\x00")
+    reports = validate_many([good, junk, tmp_path / "missing.glb", good])
+    assert [r["numErrors"] for r in (reports[0], reports[1], reports[3])] == [0, validate(junk)["numErrors"], 0]
+    assert reports[1]["numErrors"] > 0
+    assert "error" in reports[2]
+    with BatchValidator(timeout=30) as v:
+        assert v.validate(good)["messages"] == validate(good)["messages"]
