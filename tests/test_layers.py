@@ -13,7 +13,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "pipeline"
 
 # Lowest first.  A package may import packages of lower layers only (never a sibling).
 LAYERS = [
-    {"errors", "files", "progress"},
+    {"errors"},
+    {"files", "progress"},
     {"gltf"},
     {"anim", "budget"},
     {"mesh"},

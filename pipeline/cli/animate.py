@@ -21,6 +21,7 @@ import numpy as np
 
 from pipeline.anim.interp import EASINGS
 from pipeline.errors import InputError
+from pipeline.files import atomic_write, check_output_dir, check_output_file
 from pipeline.render.rigs import DEFAULT_RIG
 
 
@@ -179,6 +180,10 @@ def run(args) -> int:
         raise InputError(path, None, "no such file")
     if args.fps <= 0 or args.fps > 240:
         raise InputError("--fps", None, f"{args.fps} out of range (0, 240]")
+    out_dir = check_output_dir(args.out)
+    check_output_file(out_dir / "metrics.json")
+    if not args.no_render:
+        check_output_dir(out_dir / "frames")
     asset = load(path)
     try:
         sk = Skeleton.from_asset(asset, _bone_map(args))
@@ -190,7 +195,6 @@ def run(args) -> int:
         an = Animator(sk, clip, opts)
     except ValueError as e:
         raise InputError(args.clip, None, str(e)) from None
-    out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     result = metrics(sk, Animator, clip, opts, args.fps, asset)
     result["file"] = str(path)
@@ -220,7 +224,7 @@ def run(args) -> int:
         if args.video:
             written["video"] = _write_video(video_frames, out_dir / clip.name.lower(), args.fps / max(1, args.every))
     result.update(written)
-    (out_dir / "metrics.json").write_text(json.dumps(result, indent=2))
+    atomic_write(out_dir / "metrics.json", json.dumps(result, indent=2).encode())
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline.files import atomic_write
+from pipeline.files import atomic_write, check_output_file
 from pipeline.gltf import io as gltf_io
 
 
@@ -38,6 +38,8 @@ def cmd_budget(args) -> int:
 
         spec = load_budget(args.recipe)
         source = args.recipe
+    if args.junit:
+        check_output_file(args.junit)
     asset = gltf_io.load(args.file)
     rows = check(asset, spec, source)
     if args.junit:

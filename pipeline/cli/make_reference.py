@@ -9,13 +9,14 @@ from pathlib import Path
 
 def _run(args) -> int:
     from pipeline.errors import InputError
-    from pipeline.files import atomic_write
+    from pipeline.files import atomic_write, check_output_file
     from pipeline.gltf.io import to_glb_bytes
     from pipeline.reference import DEFAULT_PATH, build_reference
 
     out = Path(args.out) if args.out else DEFAULT_PATH
     if out.suffix.lower() != ".glb":
         raise InputError(out, None, "make-reference: output must be a .glb file")
+    check_output_file(out)
     t0 = time.perf_counter()
     asset = build_reference()
     data = to_glb_bytes(asset)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from pipeline.errors import InputError
+from pipeline.files import check_output_dir, check_output_file
 
 
 def register(sub) -> None:
@@ -56,10 +57,12 @@ def cmd_render(args) -> int:
         raise InputError("render", "--size", f"{args.size} out of range 8..8192")
     if not 1 <= args.supersample <= 8:
         raise InputError("render", "--supersample", f"{args.supersample} out of range 1..8")
+    out = check_output_dir(args.out)
+    for v in views:
+        check_output_file(out / f"{v}.png")
     asset = gltf_io.load(args.file)
     world, morphs = resolve_pose_spec(asset, args.pose, source=args.file, place="--pose")
     imgs = render_views(asset, views, args.rig, args.size, args.supersample, world=world, morphs=morphs)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     written = {}
     for v, im in imgs.items():
@@ -94,6 +97,8 @@ def cmd_diff(args) -> int:
     from pipeline.render.imgdiff import compare_images, diff_image, flip_map
     from pipeline.texture.images import write_rgba
 
+    if args.output:
+        check_output_file(args.output)
     a, b = _read(args.a, "reference"), _read(args.b, "test")
     if a.shape != b.shape:
         raise InputError(args.b, None, f"size {b.shape[1]}x{b.shape[0]} differs from {args.a} ({a.shape[1]}x{a.shape[0]})")

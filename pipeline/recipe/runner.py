@@ -1,9 +1,12 @@
 """``run``: execute a recipe's steps, gate the output, write GLB and reports.
 
+The output folder is checked before the input is loaded (:func:`pipeline.files.check_output_dir`).
 Nothing is written until every step has succeeded: the output GLB, ``report.json``
 and ``report.html`` are written last, each atomically (temp file + rename), so a
 failed run leaves no half-written output.  A failing budget or validation still
-writes the outputs (so the report can be read) and exits 1.
+writes the outputs (so the report can be read) and exits 1.  The summary lines
+(``input:``, one per step, ``output:``, ``report:``) go to stderr once the run has
+finished, so a run stopped by bad input prints only the error line.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 
 from pipeline.budget.check import check
 from pipeline.errors import InputError
-from pipeline.files import atomic_write
+from pipeline.files import atomic_write, check_output_dir, check_output_file
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.select import select
 from pipeline.gltf.stats import measure, totals
@@ -62,12 +65,16 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     out_path = resolve_output(rec, out_dir, src)
     if out_path == in_path:
         raise InputError(src, "output", "refusing to overwrite the input file")
+    check_output_dir(out_dir)
+    for f in (out_path, out_dir / "report.json", out_dir / "report.html"):
+        check_output_file(f)
     asset = gltf_io.load(in_path)
     source_asset = copy.deepcopy(asset)  # the untouched input, for validation
     ops = load_ops()
     report: dict = {"recipe": src, "input_file": str(in_path), "output_file": str(out_path), "input": totals(asset)}
     steps = []
-    log = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr))
+    summary: list[str] = []  # printed once the run has finished (see the module docstring)
+    log = summary.append
     log(_summary_line("input:", report["input"]))
     ctx = OpContext(out_dir=staging, seed=rec.seed)
     for i, step in enumerate(rec.steps):
@@ -132,6 +139,8 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
         if not r.get("passed", True):
             log(f"validation FAIL: view {r.get('view')} pose {r.get('pose')} region {r.get('region')}: flip_mean {r.get('flip_mean')}")
     log(f"report: {out_dir / 'report.json'}")
+    if not quiet:
+        print("\n".join(summary), file=sys.stderr)
     return (0 if report["passed"] else 1), report, out_dir
 
 
