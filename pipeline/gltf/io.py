@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import struct
 from pathlib import Path
 
@@ -43,13 +44,7 @@ def load(path) -> Asset:
     if data[:4] == GLB_MAGIC or path.suffix.lower() == ".glb":
         doc, bin_chunk = _split_glb(path, data)
     else:
-        try:
-            doc = json.loads(data.decode("utf-8-sig"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise InputError(path, "JSON", f"invalid JSON ({e})") from None
-        bin_chunk = None
-    if not isinstance(doc, dict):
-        raise InputError(path, "JSON", "top level is not an object")
+        doc, bin_chunk = parse_json(path, data, "JSON"), None
     try:
         return build_asset(path, doc, bin_chunk)
     except InputError:
@@ -58,40 +53,67 @@ def load(path) -> Asset:
         raise InputError(path, "document", f"malformed glTF ({type(e).__name__}: {e})") from None
 
 
+def parse_json(path: Path, data: bytes, place: str) -> dict:
+    """Strict JSON (RFC 8259): no ``NaN``/``Infinity`` tokens, no numbers that overflow to infinity."""
+    try:
+        doc = json.loads(data.decode("utf-8-sig" if place == "JSON" else "utf-8"), parse_constant=_reject_constant, parse_float=_finite_float)
+    except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as e:
+        raise InputError(path, place, f"INVALID_JSON: {e}") from None
+    except RecursionError:
+        raise InputError(path, place, "INVALID_JSON: nested too deeply to parse") from None
+    if not isinstance(doc, dict):
+        raise InputError(path, place, "INVALID_JSON: the top level is not an object")
+    return doc
+
+
+def _reject_constant(token: str):
+    raise ValueError(f"{token} is not a JSON number")
+
+
+def _finite_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"number {text[:20]} is out of the range of a double")
+    return value
+
+
 def _split_glb(path: Path, data: bytes) -> tuple[dict, bytes | None]:
+    """JSON and BIN chunks of a GLB container, its framing checked as the validator does."""
     if len(data) < 12:
-        raise InputError(path, "GLB header", f"file is {len(data)} bytes, shorter than the 12-byte GLB header (truncated?)")
+        raise InputError(path, "GLB header", f"GLB_UNEXPECTED_END_OF_HEADER: file is {len(data)} bytes, shorter than the 12-byte GLB header (truncated?)")
     magic, version, length = struct.unpack("<4sII", data[:12])
     if magic != GLB_MAGIC:
-        raise InputError(path, "GLB header", f"wrong magic {magic!r}, expected b'glTF'")
+        raise InputError(path, "GLB header", f"GLB_INVALID_MAGIC: wrong magic {magic!r}, expected b'glTF'")
     if version != 2:
-        raise InputError(path, "GLB header", f"GLB version {version} is not supported (need 2)")
-    if length > len(data):
-        raise InputError(path, "GLB header", f"header says {length} bytes but the file has {len(data)} (truncated)")
-    pos = 12
-    json_chunk = None
-    bin_chunk = None
-    ci = 0
-    while pos < length:
-        if pos + 8 > length:
-            raise InputError(path, f"GLB chunk {ci}", "chunk header cut short (truncated)")
+        raise InputError(path, "GLB header", f"GLB_INVALID_VERSION: GLB version {version} is not supported (need 2)")
+    if length != len(data):
+        raise InputError(path, "GLB header", f"GLB_LENGTH_MISMATCH: header says {length} bytes but the file has {len(data)}{' (truncated)' if length > len(data) else ''}")
+    chunks = list(_chunks(path, data))
+    if not chunks or chunks[0][0] != b"JSON":
+        raise InputError(path, "GLB chunk 0", "GLB_UNEXPECTED_FIRST_CHUNK: the first chunk must be JSON")
+    bins = [c for c in chunks if c[0] == b"BIN\x00"]
+    if len(bins) > 1 or (bins and chunks[1][0] != b"BIN\x00") or sum(c[0] == b"JSON" for c in chunks) > 1:
+        raise InputError(path, "GLB chunks", "GLB_DUPLICATE_CHUNK: one JSON chunk, then at most one BIN chunk")
+    doc = parse_json(path, chunks[0][1].rstrip(b" "), "GLB JSON chunk")
+    return doc, bins[0][1] if bins else None
+
+
+def _chunks(path: Path, data: bytes):
+    """``(type, payload)`` of each chunk; lengths must fit and be 4-byte aligned."""
+    pos, ci = 12, 0
+    while pos < len(data):
+        if pos + 8 > len(data):
+            raise InputError(path, f"GLB chunk {ci}", "GLB_UNEXPECTED_END_OF_CHUNK_HEADER: chunk header cut short (truncated)")
         clen, ctype = struct.unpack("<I4s", data[pos : pos + 8])
-        if pos + 8 + clen > length:
-            raise InputError(path, f"GLB chunk {ci}", f"chunk of {clen} bytes runs past the end of the file (truncated)")
-        chunk = data[pos + 8 : pos + 8 + clen]
-        if ctype == b"JSON" and json_chunk is None:
-            json_chunk = chunk
-        elif ctype == b"BIN\x00" and bin_chunk is None:
-            bin_chunk = chunk
+        if pos + 8 + clen > len(data):
+            raise InputError(path, f"GLB chunk {ci}", f"GLB_CHUNK_TOO_BIG: chunk of {clen} bytes runs past the end of the file (truncated)")
+        if clen % 4:
+            raise InputError(path, f"GLB chunk {ci}", f"GLB_CHUNK_LENGTH_UNALIGNED: chunk length {clen} is not a multiple of 4")
+        if clen == 0 and ctype in (b"JSON", b"BIN\x00"):
+            raise InputError(path, f"GLB chunk {ci}", "GLB_EMPTY_CHUNK: a chunk cannot have zero length")
+        yield ctype, data[pos + 8 : pos + 8 + clen]
         pos += 8 + clen
         ci += 1
-    if json_chunk is None:
-        raise InputError(path, "GLB chunk 0", "no JSON chunk")
-    try:
-        doc = json.loads(json_chunk.decode("utf-8").rstrip(" \x00"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(path, "GLB JSON chunk", f"invalid JSON ({e})") from None
-    return doc, bin_chunk
 
 
 def to_glb_bytes(asset: Asset) -> bytes:

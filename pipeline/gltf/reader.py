@@ -33,6 +33,7 @@ from pipeline.gltf.asset import (
     Texture,
     TextureRef,
 )
+from pipeline.gltf.checks import Doc, check_document, values
 
 COMPONENT_DTYPES = {
     5120: np.int8,
@@ -52,10 +53,13 @@ KNOWN_TOP_LEVEL = {
 
 # ---------------------------------------------------------------- accessors
 class _Reader:
-    def __init__(self, path: Path, doc: dict, bin_chunk: bytes | None):
+    """Bytes of buffers, views and accessors; sizes and indices are already checked."""
+
+    def __init__(self, path: Path, doc: dict, bin_chunk: bytes | None, checked: Doc):
         self.path = path
         self.doc = doc
         self.bin_chunk = bin_chunk
+        self.checked = checked
         self._buffers: dict[int, bytes] = {}
 
     def err(self, place: str, msg: str) -> InputError:
@@ -83,94 +87,55 @@ class _Reader:
     def buffer(self, i: int) -> bytes:
         if i in self._buffers:
             return self._buffers[i]
-        bufs = self.doc.get("buffers", [])
-        if not 0 <= i < len(bufs):
-            raise self.err(f"buffers[{i}]", "buffer index out of range")
-        b = bufs[i]
+        b = self.doc["buffers"][i]
         place = f"buffers[{i}]"
-        if "uri" not in b or b["uri"] is None:
-            if i != 0 or self.bin_chunk is None:
-                raise self.err(place, "buffer has no uri and the file has no GLB binary chunk")
-            data = self.bin_chunk
-        else:
-            data = self.resolve_uri(b["uri"], place + ".uri")
-        n = int(b.get("byteLength", len(data)))
-        if len(data) < n:
-            raise self.err(place, f"buffer holds {len(data)} bytes but byteLength says {n} (truncated file?)")
+        data = self.bin_chunk if b.get("uri") is None else self.resolve_uri(b["uri"], place + ".uri")
+        if len(data) < b["byteLength"]:
+            raise self.checked.err(place, "BUFFER_BYTE_LENGTH_MISMATCH", f"buffer holds {len(data)} bytes but byteLength says {b['byteLength']} (truncated file?)")
         self._buffers[i] = data
         return data
 
-    def view_bytes(self, vi: int, place: str) -> tuple[bytes, int, int, int | None]:
-        views = self.doc.get("bufferViews", [])
-        if not 0 <= vi < len(views):
-            raise self.err(place, f"bufferView {vi} out of range")
-        v = views[vi]
+    def view_bytes(self, vi: int, place: str) -> tuple[bytes, int]:
+        """Buffer and start offset of buffer view ``vi`` (refused codecs are errors here)."""
+        v = self.doc["bufferViews"][vi]
         bad = extensions.refused(v.get("extensions", {}))
         if bad:
             raise self.err(f"bufferViews[{vi}]", f"{bad[1]} data; decompress first (gltfpack -noq or gltf-transform copy)")
-        buf = self.buffer(int(v["buffer"]))
-        off = int(v.get("byteOffset", 0))
-        length = int(v["byteLength"])
-        if off < 0 or length < 0 or off + length > len(buf):
-            raise self.err(f"bufferViews[{vi}]", f"reads bytes {off}..{off + length} past the end of buffer {v['buffer']} ({len(buf)} bytes)")
-        return buf, off, length, v.get("byteStride")
+        return self.buffer(v["buffer"]), v.get("byteOffset", 0)
 
     def accessor(self, ai: int, place: str) -> np.ndarray:
-        accs = self.doc.get("accessors", [])
-        if not isinstance(ai, int) or not 0 <= ai < len(accs):
-            raise self.err(place, f"accessor {ai} out of range")
-        a = accs[ai]
+        """Accessor ``ai`` as a ``(count, components)`` array, sparse applied, normalised to float."""
+        a = self.doc["accessors"][ai]
         aplace = f"accessors[{ai}]"
-        try:
-            dtype = np.dtype(COMPONENT_DTYPES[a["componentType"]]).newbyteorder("<")
-            ncomp = NUM_COMPONENTS[a["type"]]
-            count = int(a["count"])
-        except KeyError as e:
-            raise self.err(aplace, f"missing or invalid {e}") from None
-        if count < 0:
-            raise self.err(aplace, "negative count")
-        if "bufferView" in a and a["bufferView"] is not None:
-            buf, off, length, stride = self.view_bytes(int(a["bufferView"]), aplace)
-            aoff = int(a.get("byteOffset", 0))
-            elem = dtype.itemsize * ncomp
-            stride = int(stride) if stride else elem
-            need = aoff + (count - 1) * stride + elem if count else 0
-            if need > length:
-                raise self.err(aplace, f"reads {need} bytes but its bufferView holds {length}")
-            if stride == elem:
-                out = np.frombuffer(buf, dtype=dtype, count=count * ncomp, offset=off + aoff).reshape(count, ncomp)
-            else:
-                out = np.lib.stride_tricks.as_strided(
-                    np.frombuffer(buf, dtype=np.uint8, count=need - aoff, offset=off + aoff),
-                    shape=(count, elem),
-                    strides=(stride, 1),
-                )
-                out = np.ascontiguousarray(out).view(dtype).reshape(count, ncomp)
-            out = out.copy()
+        dtype = np.dtype(COMPONENT_DTYPES[a["componentType"]]).newbyteorder("<")
+        ncomp, count = NUM_COMPONENTS[a["type"]], a["count"]
+        if a.get("bufferView") is not None:
+            out = self._strided(a, dtype, ncomp, count, aplace)
         else:
             out = np.zeros((count, ncomp), dtype=dtype)
-        sp = a.get("sparse")
-        if sp:
-            scount = int(sp["count"])
-            ii = sp["indices"]
-            vv = sp["values"]
-            idt = np.dtype(COMPONENT_DTYPES[ii["componentType"]]).newbyteorder("<")
-            buf, off, length, _ = self.view_bytes(int(ii["bufferView"]), aplace + ".sparse.indices")
-            ioff = int(ii.get("byteOffset", 0))
-            if ioff + scount * idt.itemsize > length:
-                raise self.err(aplace + ".sparse.indices", "reads past its bufferView")
-            idx = np.frombuffer(buf, dtype=idt, count=scount, offset=off + ioff).astype(np.int64)
-            buf, off, length, _ = self.view_bytes(int(vv["bufferView"]), aplace + ".sparse.values")
-            voff = int(vv.get("byteOffset", 0))
-            if voff + scount * ncomp * dtype.itemsize > length:
-                raise self.err(aplace + ".sparse.values", "reads past its bufferView")
-            vals = np.frombuffer(buf, dtype=dtype, count=scount * ncomp, offset=off + voff).reshape(scount, ncomp)
-            if scount and (idx.min() < 0 or idx.max() >= count):
-                raise self.err(aplace + ".sparse.indices", "index out of range")
-            out[idx] = vals
-        if a.get("normalized"):
-            out = _denormalise(out)
-        return out
+        if a.get("sparse"):
+            self._sparse(a["sparse"], out, dtype, ncomp, aplace + ".sparse")
+        values.raw(self.checked, place, ai, a, out)
+        return _denormalise(out) if a.get("normalized") else out
+
+    def _strided(self, a: dict, dtype: np.dtype, ncomp: int, count: int, place: str) -> np.ndarray:
+        buf, off = self.view_bytes(a["bufferView"], place)
+        off += a.get("byteOffset", 0)
+        elem = dtype.itemsize * ncomp
+        stride = self.doc["bufferViews"][a["bufferView"]].get("byteStride") or elem
+        if stride == elem:
+            return np.frombuffer(buf, dtype=dtype, count=count * ncomp, offset=off).reshape(count, ncomp).copy()
+        rows = np.lib.stride_tricks.as_strided(np.frombuffer(buf, dtype=np.uint8, count=(count - 1) * stride + elem, offset=off), shape=(count, elem), strides=(stride, 1))
+        return np.ascontiguousarray(rows).view(dtype).reshape(count, ncomp)
+
+    def _sparse(self, sp: dict, out: np.ndarray, dtype: np.dtype, ncomp: int, place: str) -> None:
+        n, ii, vv = sp["count"], sp["indices"], sp["values"]
+        buf, off = self.view_bytes(ii["bufferView"], place + ".indices")
+        idt = np.dtype(COMPONENT_DTYPES[ii["componentType"]]).newbyteorder("<")
+        idx = np.frombuffer(buf, dtype=idt, count=n, offset=off + ii.get("byteOffset", 0)).astype(np.int64)
+        values.sparse_indices(self.checked, place + ".indices", idx, len(out))
+        buf, off = self.view_bytes(vv["bufferView"], place + ".values")
+        out[idx] = np.frombuffer(buf, dtype=dtype, count=n * ncomp, offset=off + vv.get("byteOffset", 0)).reshape(n, ncomp)
 
 
 def _denormalise(a: np.ndarray) -> np.ndarray:
@@ -184,16 +149,12 @@ def _denormalise(a: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------ document
 def build_asset(path: Path, doc: dict, bin_chunk: bytes | None) -> Asset:
     """The :class:`Asset` of a parsed document; ``path`` names the file in errors and resolves URIs."""
-    info = doc.get("asset")
-    if not isinstance(info, dict) or not str(info.get("version", "")).startswith("2"):
-        raise InputError(path, "asset.version", "not a glTF 2.0 file")
-    bad = extensions.refused(list(doc.get("extensionsUsed", [])) + list(doc.get("extensionsRequired", [])))
-    if bad:
-        raise InputError(path, "extensionsUsed", f"{bad[1]} glTF ({bad[0]}) is not supported; decompress it first (e.g. `gltf-transform copy` or `gltfpack -noq`)")
+    checked = check_document(path, doc, None if bin_chunk is None else len(bin_chunk))
     _check_schema(path, doc)
-    r = _Reader(path, doc, bin_chunk)
+    r = _Reader(path, doc, bin_chunk, checked)
     asset = Asset(source_path=str(path))
-    _read_document(asset, doc, info)
+    asset.warnings.extend(checked.warnings)
+    _read_document(asset, doc, doc["asset"])
     _read_textures(r, asset)
     _read_materials(r, asset)
     asset.meshes = [_read_mesh(r, asset, mi, m) for mi, m in enumerate(doc.get("meshes", []))]
@@ -204,7 +165,7 @@ def build_asset(path: Path, doc: dict, bin_chunk: bytes | None) -> Asset:
 
 
 def _check_schema(path: Path, doc: dict) -> None:
-    """Let pygltflib's schema classes parse the document, for structure errors."""
+    """Let pygltflib's schema classes parse the document: saving goes through them too."""
     import warnings
 
     import pygltflib
@@ -240,24 +201,19 @@ def _read_textures(r: _Reader, asset: Asset) -> None:
     for i, im in enumerate(doc.get("images", [])):
         place = f"images[{i}]"
         if im.get("bufferView") is not None:
-            buf, off, length, _ = r.view_bytes(int(im["bufferView"]), place)
-            blob = bytes(buf[off : off + length])
-        elif im.get("uri"):
-            blob = r.resolve_uri(im["uri"], place + ".uri")
+            buf, off = r.view_bytes(im["bufferView"], place)
+            blob = bytes(buf[off : off + doc["bufferViews"][im["bufferView"]]["byteLength"]])
         else:
-            raise r.err(place, "image has neither uri nor bufferView")
-        mime = im.get("mimeType") or ("image/jpeg" if blob[:2] == b"\xff\xd8" else "image/png")
+            blob = r.resolve_uri(im["uri"], place + ".uri")
+        mime = values.image(r.checked, place, blob, im.get("mimeType"))
         asset.images.append(Image(blob, mime, im.get("name"), None if str(im.get("uri", "")).startswith("data:") else im.get("uri"), dict(im.get("extras", {}))))
-    for i, t in enumerate(doc.get("textures", [])):
-        src = t.get("source")
-        if src is not None and not 0 <= src < len(asset.images):
-            raise r.err(f"textures[{i}].source", f"image {src} out of range")
-        asset.textures.append(Texture(src, t.get("sampler"), t.get("name"), dict(t.get("extras", {})), dict(t.get("extensions", {}))))
+    for t in doc.get("textures", []):
+        asset.textures.append(Texture(t.get("source"), t.get("sampler"), t.get("name"), dict(t.get("extras", {})), dict(t.get("extensions", {}))))
 
 
 def _read_materials(r: _Reader, asset: Asset) -> None:
-    """Materials with their texture references checked against the texture list."""
-    for i, m in enumerate(r.doc.get("materials", [])):
+    """Materials (texture references were checked against the texture list)."""
+    for m in r.doc.get("materials", []):
         pbr = m.get("pbrMetallicRoughness", {}) or {}
         mat = Material(
             name=m.get("name"),
@@ -276,23 +232,28 @@ def _read_materials(r: _Reader, asset: Asset) -> None:
             extras=dict(m.get("extras", {})),
             extensions=dict(m.get("extensions", {})),
         )
-        for slot, ref in mat.texture_refs().items():
-            if not 0 <= ref.index < len(asset.textures):
-                raise r.err(f"materials[{i}].{slot}.index", f"texture {ref.index} out of range")
         asset.materials.append(mat)
 
 
 def _read_mesh(r: _Reader, asset: Asset, mi: int, m: dict) -> Mesh:
-    prims = [_read_primitive(r, asset, f"meshes[{mi}].primitives[{pi}]", p) for pi, p in enumerate(m.get("primitives", []))]
-    extras = dict(m.get("extras", {}) or {})
-    names = extras.pop("targetNames", None)
+    """A mesh; ``extras.targetNames`` becomes the morph names when it names every target."""
+    limit = r.checked.joint_limits.get(mi)
+    prims = [_read_primitive(r, f"meshes[{mi}].primitives[{pi}]", p, limit) for pi, p in enumerate(m["primitives"])]
+    extras = dict(m.get("extras", {}))
+    names = extras.get("targetNames")
+    n_targets = len(prims[0].targets)
+    if names is not None and (not isinstance(names, list) or len(names) != n_targets or not all(isinstance(x, str) for x in names)):
+        asset.warnings.append(f"meshes[{mi}].extras.targetNames: not a list of {n_targets} names; kept as plain extras, morphs unnamed")
+        names = None
+    else:
+        extras.pop("targetNames", None)
     return Mesh(m.get("name"), prims, m.get("weights"), list(names) if names else None, extras, dict(m.get("extensions", {})))
 
 
-def _read_attributes(r: _Reader, place: str, p: dict) -> dict[str, np.ndarray]:
-    """Vertex attributes as float32 (JOINTS_* as uint16, COLOR_* as RGBA), all the same length."""
+def _read_attributes(r: _Reader, place: str, p: dict, joint_limit: int | None) -> dict[str, np.ndarray]:
+    """Vertex attributes as float32 (JOINTS_* as uint16, COLOR_* as RGBA), values checked."""
     attrs = {}
-    for name, ai in p.get("attributes", {}).items():
+    for name, ai in p["attributes"].items():
         arr = r.accessor(ai, f"{place}.attributes.{name}")
         if name.startswith("JOINTS_"):
             arr = arr.astype(np.uint16)
@@ -303,49 +264,32 @@ def _read_attributes(r: _Reader, place: str, p: dict) -> dict[str, np.ndarray]:
         attrs[name] = arr
     if "POSITION" not in attrs:
         raise r.err(place, "primitive has no POSITION attribute")
-    pos = attrs["POSITION"]
-    if not np.isfinite(pos).all():
-        bad = int(np.argwhere(~np.isfinite(pos).all(axis=1))[0, 0])
-        raise r.err(f"{place}.attributes.POSITION", f"vertex {bad} has a NaN or infinite coordinate")
-    n = len(pos)
-    for name, arr in attrs.items():
-        if len(arr) != n:
-            raise r.err(f"{place}.attributes.{name}", f"has {len(arr)} elements but POSITION has {n}")
+    values.attributes(r.checked, place + ".attributes", attrs, joint_limit)
     return attrs
 
 
-def _read_primitive(r: _Reader, asset: Asset, place: str, p: dict) -> Primitive:
+def _read_primitive(r: _Reader, place: str, p: dict, joint_limit: int | None) -> Primitive:
     """One primitive; strips and fans become triangle lists so kernels see one topology."""
     bad = extensions.refused(p.get("extensions", {}))
     if bad:
         raise r.err(place, f"{bad[1]} primitive is not supported; decompress it first")
-    attrs = _read_attributes(r, place, p)
+    attrs = _read_attributes(r, place, p, joint_limit)
     n = len(attrs["POSITION"])
     idx = None
     if p.get("indices") is not None:
-        idx = r.accessor(p["indices"], f"{place}.indices").reshape(-1).astype(np.uint32)
-        if len(idx) and int(idx.max()) >= n:
-            raise r.err(f"{place}.indices", f"index {int(idx.max())} out of range for {n} vertices")
-    mode = int(p.get("mode", 4))
+        raw = r.accessor(p["indices"], f"{place}.indices").reshape(-1)
+        values.indices(r.checked, f"{place}.indices", raw, n, r.doc["accessors"][p["indices"]]["componentType"])
+        idx = raw.astype(np.uint32)
+    mode = p.get("mode", 4)
     if mode in (5, 6):
         idx = _strip_fan_to_list(idx if idx is not None else np.arange(n, dtype=np.uint32), mode)
         mode = 4
-    targets = []
-    for ti, t in enumerate(p.get("targets", []) or []):
-        tgt = {k: r.accessor(ai, f"{place}.targets[{ti}].{k}").astype(np.float32) for k, ai in t.items()}
-        for k, arr in tgt.items():
-            if len(arr) != n:
-                raise r.err(f"{place}.targets[{ti}].{k}", f"has {len(arr)} elements but POSITION has {n}")
-        targets.append(tgt)
-    mat = p.get("material")
-    if mat is not None and not 0 <= mat < len(asset.materials):
-        raise r.err(f"{place}.material", f"material {mat} out of range")
-    return Primitive(attrs, idx, mode, mat, targets, dict(p.get("extras", {})), dict(p.get("extensions", {})))
+    targets = [{k: r.accessor(ai, f"{place}.targets[{ti}].{k}").astype(np.float32) for k, ai in t.items()} for ti, t in enumerate(p.get("targets") or [])]
+    return Primitive(attrs, idx, mode, p.get("material"), targets, dict(p.get("extras", {})), dict(p.get("extensions", {})))
 
 
 def _read_nodes(r: _Reader, asset: Asset) -> None:
-    nodes = r.doc.get("nodes", [])
-    for i, n in enumerate(nodes):
+    for n in r.doc.get("nodes", []):
         mat = None
         if "matrix" in n:
             mat = _colmajor(np.asarray(n["matrix"], dtype=np.float64))[0]
@@ -363,11 +307,6 @@ def _read_nodes(r: _Reader, asset: Asset) -> None:
             extras=dict(n.get("extras", {})),
             extensions=dict(n.get("extensions", {})),
         )
-        if node.mesh is not None and not 0 <= node.mesh < len(asset.meshes):
-            raise r.err(f"nodes[{i}].mesh", f"mesh {node.mesh} out of range")
-        for c in node.children:
-            if not 0 <= c < len(nodes):
-                raise r.err(f"nodes[{i}].children", f"node {c} out of range")
         asset.nodes.append(node)
 
 
@@ -375,32 +314,34 @@ def _read_skins(r: _Reader, asset: Asset) -> None:
     """Skins with row-major inverse bind matrices (identity where the file has none)."""
     for i, s in enumerate(r.doc.get("skins", [])):
         joints = list(s["joints"])
-        for j in joints:
-            if not 0 <= j < len(asset.nodes):
-                raise r.err(f"skins[{i}].joints", f"node {j} out of range")
+        place = f"skins[{i}].inverseBindMatrices"
         if s.get("inverseBindMatrices") is not None:
-            ibm = _colmajor(r.accessor(s["inverseBindMatrices"], f"skins[{i}].inverseBindMatrices"))
-            if len(ibm) < len(joints):
-                raise r.err(f"skins[{i}].inverseBindMatrices", f"{len(ibm)} matrices for {len(joints)} joints")
+            flat = r.accessor(s["inverseBindMatrices"], place)
+            values.inverse_bind_matrices(r.checked, place, flat)
+            ibm = _colmajor(flat)
+            if len(ibm) > len(joints):
+                asset.warnings.append(f"{place}: {len(ibm)} matrices for {len(joints)} joints; the extra {len(ibm) - len(joints)} are not carried")
         else:
             ibm = np.tile(np.eye(4), (len(joints), 1, 1))
         asset.skins.append(Skin(joints, ibm[: len(joints)], s.get("skeleton"), s.get("name"), dict(s.get("extras", {})), dict(s.get("extensions", {}))))
 
 
 def _read_animations(r: _Reader, asset: Asset) -> None:
+    """Animations; key times must increase and rotation keys be unit quaternions."""
     for i, a in enumerate(r.doc.get("animations", [])):
-        samplers = [
-            AnimationSampler(
-                r.accessor(s["input"], f"animations[{i}].samplers[{k}].input").reshape(-1).astype(np.float32),
-                r.accessor(s["output"], f"animations[{i}].samplers[{k}].output").astype(np.float32),
-                s.get("interpolation", "LINEAR"),
-            )
-            for k, s in enumerate(a.get("samplers", []))
-        ]
-        channels = [
-            AnimationChannel(int(c["sampler"]), c.get("target", {}).get("node"), c["target"]["path"], dict(c.get("extras", {})), dict(c.get("extensions", {})))
-            for c in a.get("channels", [])
-        ]
+        samplers = []
+        for k, s in enumerate(a["samplers"]):
+            place = f"animations[{i}].samplers[{k}]"
+            t = r.accessor(s["input"], place + ".input").reshape(-1).astype(np.float32)
+            values.animation_input(r.checked, place + ".input", t)
+            samplers.append(AnimationSampler(t, r.accessor(s["output"], place + ".output").astype(np.float32), s.get("interpolation", "LINEAR")))
+        channels = []
+        for c in a["channels"]:
+            target = c["target"]
+            if target["path"] == "rotation":
+                s = samplers[c["sampler"]]
+                values.rotations(r.checked, f"animations[{i}].samplers[{c['sampler']}].output", s.output, s.interpolation == "CUBICSPLINE")
+            channels.append(AnimationChannel(c["sampler"], target.get("node"), target["path"], dict(c.get("extras", {})), dict(c.get("extensions", {}))))
         asset.animations.append(Animation(a.get("name"), channels, samplers, dict(a.get("extras", {}))))
 
 

@@ -58,6 +58,7 @@ def test_quantised_normalised_and_sparse_decoded(tmp_path):
     data = gltf_io.to_glb_bytes(a)
     doc, blob = glb_parts(data)
     blob = bytearray(blob)
+    blob += b"\0" * (-len(blob) % 4)  # accessors start 4-byte aligned (ACCESSOR_TOTAL_OFFSET_ALIGNMENT)
     prim = doc["meshes"][0]["primitives"][0]
     uv = a.meshes[0].primitives[0].attributes["TEXCOORD_0"]
     q = np.rint(uv * 65535).astype(np.uint16).tobytes()
@@ -67,7 +68,7 @@ def test_quantised_normalised_and_sparse_decoded(tmp_path):
     doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5123, "normalized": True, "count": len(uv), "type": "VEC2"})
     prim["attributes"]["TEXCOORD_0"] = len(doc["accessors"]) - 1
     # sparse morph target: two vertices moved, no base bufferView
-    idx = np.array([1, 3], np.uint16).tobytes() + b"\0\0"
+    idx = np.array([1, 3], np.uint16).tobytes()
     vals = np.array([[0, 0, 1], [0, 2, 0]], np.float32).tobytes()
     o1 = len(blob)
     blob += idx
