@@ -12,7 +12,7 @@ import struct
 
 
 def image_size(data: bytes) -> tuple[int, int]:
-    """(width, height) of a PNG or JPEG from its header (no pixel decode)."""
+    """(width, height) of a PNG, JPEG, KTX2 (or, through Pillow, WebP) from its header (no pixel decode)."""
     if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
         w, h = struct.unpack(">II", data[16:24])
         return int(w), int(h)
@@ -28,6 +28,9 @@ def image_size(data: bytes) -> tuple[int, int]:
                 return int(w), int(h)
             seg = struct.unpack(">H", data[i + 2 : i + 4])[0]
             i += 2 + seg
+    if data[:12] == b"\xabKTX 20\xbb\r\n\x1a\n" and len(data) >= 28:
+        w, h = struct.unpack("<II", data[20:28])
+        return int(w), int(h)
     from PIL import Image as _PIL
 
     with _PIL.open(io.BytesIO(data)) as im:

@@ -150,7 +150,6 @@ def _denormalise(a: np.ndarray) -> np.ndarray:
 def build_asset(path: Path, doc: dict, bin_chunk: bytes | None) -> Asset:
     """The :class:`Asset` of a parsed document; ``path`` names the file in errors and resolves URIs."""
     checked = check_document(path, doc, None if bin_chunk is None else len(bin_chunk))
-    _check_schema(path, doc)
     r = _Reader(path, doc, bin_chunk, checked)
     asset = Asset(source_path=str(path))
     asset.warnings.extend(checked.warnings)
@@ -162,20 +161,6 @@ def build_asset(path: Path, doc: dict, bin_chunk: bytes | None) -> Asset:
     _read_skins(r, asset)
     _read_animations(r, asset)
     return asset
-
-
-def _check_schema(path: Path, doc: dict) -> None:
-    """Let pygltflib's schema classes parse the document: saving goes through them too."""
-    import warnings
-
-    import pygltflib
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            pygltflib.GLTF2.from_dict(doc)
-    except Exception as e:  # noqa: BLE001 - report whatever the schema layer rejects
-        raise InputError(path, "document", f"not a valid glTF 2.0 document ({type(e).__name__}: {e})") from None
 
 
 def _read_document(asset: Asset, doc: dict, info: dict) -> None:

@@ -31,7 +31,7 @@ from pipeline.mesh import cardfit
 from pipeline.mesh.prune import prune
 from pipeline.ops.base import OpContext, OpError, StepOptions
 from pipeline.texture import bake as bakemod
-from pipeline.texture.images import decode_rgba, encode_png, write_rgba
+from pipeline.texture.images import decode_image, encode_png, write_rgba
 
 NAME = "cards"
 
@@ -173,7 +173,7 @@ def _bake_source(asset: Asset, prim: Primitive, P: np.ndarray, tris: np.ndarray)
     if ref is not None and 0 <= ref.index < len(asset.textures):
         src = asset.textures[ref.index].source
         if src is not None and 0 <= src < len(asset.images):
-            tex = decode_rgba(asset.images[src].data)
+            tex = decode_image(asset, src)
             uv = prim.attributes.get(f"TEXCOORD_{ref.tex_coord}")
             if uv is None:
                 tex = None

@@ -27,7 +27,7 @@ import numpy as np
 from pipeline.anim.skinning import apply_morphs, joint_matrices, morph_weights_by_name
 from pipeline.gltf.asset import Asset, Material, SubMesh
 from pipeline.render.backend import pyrender_module
-from pipeline.texture.images import decode_rgba
+from pipeline.texture.images import decode_image
 
 BACKGROUND = (0.32, 0.33, 0.35)
 """Linear-ish mid grey: dark hair and light skin both stand out against it."""
@@ -95,7 +95,7 @@ class _MaterialCache:
         tex = a.textures[ref.index]
         if tex.source is None or tex.source >= len(a.images):
             return None
-        rgba = decode_rgba(a.images[tex.source].data)
+        rgba = decode_image(a, tex.source)
         px = np.clip(np.rint(rgba * 255.0), 0, 255).astype(np.uint8)
         if metallic_roughness:
             # glTF stores roughness in G and metallic in B; pyrender's shader reads them

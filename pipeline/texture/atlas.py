@@ -77,7 +77,7 @@ from PIL import Image as PILImage
 
 from pipeline.gltf.asset import Asset, Material, TextureRef
 from pipeline.gltf.extensions import khr_texture_transform as tt
-from pipeline.texture.images import decode_rgba, linear_to_srgb, srgb_to_linear
+from pipeline.texture.images import decode_image, linear_to_srgb, srgb_to_linear
 
 ALIGN = 8
 REPEAT, CLAMP, MIRROR = 10497, 33071, 33648
@@ -190,7 +190,7 @@ class _ImageCache:
         if tex.source is None:
             return None
         if tex.source not in self._full:
-            self._full[tex.source] = decode_rgba(self.asset.images[tex.source].data).astype(np.float32)
+            self._full[tex.source] = decode_image(self.asset, tex.source).astype(np.float32)
         return self._full[tex.source]
 
     def for_density(self, tex_index: int, density: float) -> np.ndarray | None:

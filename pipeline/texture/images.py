@@ -14,6 +14,8 @@ import numpy as np
 import OpenImageIO as oiio
 from PIL import Image as _PIL
 
+from pipeline.errors import InputError
+
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     """glTF colour textures are sRGB; factors and lighting maths are linear."""
@@ -24,6 +26,18 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
 def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     c = np.clip(np.asarray(c, dtype=np.float64), 0.0, 1.0)
     return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def decode_image(asset, index: int) -> np.ndarray:
+    """:func:`decode_rgba` of ``asset.images[index]``; a pixel stream that fails is a located input error.
+
+    Loading checks image containers (PNG checksums, JPEG headers) but not the compressed
+    pixels, which only ops that use them decode.
+    """
+    try:
+        return decode_rgba(asset.images[index].data)
+    except (OSError, SyntaxError, ValueError, _PIL.DecompressionBombError) as e:
+        raise InputError(asset.source_path or "asset", f"images[{index}]", f"IMAGE_DATA_INVALID: cannot decode ({type(e).__name__}: {e})") from None
 
 
 def decode_rgba(data: bytes) -> np.ndarray:

@@ -130,9 +130,9 @@ IMAGE_SIGNATURES = {"image/png": b"\x89PNG\r\n\x1a\n", "image/jpeg": b"\xff\xd8\
 def image(d: Doc, place: str, blob: bytes, declared: str | None) -> str:
     """The image's format from its bytes (matching ``declared``), its container intact.
 
-    PNG chunks are read to the end with their checksums and a JPEG must reach a frame
-    header, so a cut or corrupted embedded image is refused here rather than failing
-    in the renderer; the pixels are decoded only where an op uses them.
+    PNG chunks are read to the end with their checksums and JPEG and WebP headers must
+    parse, so a cut or corrupted embedded image is refused here rather than failing in
+    the renderer; the pixels are decoded only where an op uses them.
     """
     found = next((m for m, sig in IMAGE_SIGNATURES.items() if blob.startswith(sig)), None)
     if found == "image/webp" and blob[8:12] != b"WEBP":
@@ -141,7 +141,7 @@ def image(d: Doc, place: str, blob: bytes, declared: str | None) -> str:
         raise d.err(place, "IMAGE_UNRECOGNIZED_FORMAT", f"{len(blob)} bytes that are not PNG, JPEG, WebP or KTX2")
     if declared is not None and declared != found:
         raise d.err(place, "IMAGE_MIME_TYPE_INVALID", f"the data is {found} but mimeType says {declared}")
-    if found in ("image/png", "image/jpeg"):
+    if found != "image/ktx2":
         from PIL import Image as _PIL
 
         try:
