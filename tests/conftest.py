@@ -43,3 +43,24 @@ def skinned_asset():
 @pytest.fixture()
 def rng():
     return np.random.default_rng(0)
+
+
+def pytest_addoption(parser):
+    g = parser.getgroup("fuzz", "property-based fuzz of bad input (tests/fuzz, issue 13)")
+    g.addoption("--fuzz-long", action="store_true", help="Run the long fuzz (thousands of cases, the big avatars too; tests marked fuzz_long).")
+    g.addoption("--fuzz-cases", type=int, default=10_000, help="Total cases of the long fuzz (default 10,000).")
+    g.addoption("--fuzz-seed", type=int, default=13, help="Hypothesis seed of the fuzz (fixed, so runs repeat).")
+    g.addoption("--fuzz-save", default=None, help="Folder for one file per failure class (default: under pytest's basetemp).")
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "fuzz_long: the long fuzz run; skipped unless --fuzz-long")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--fuzz-long"):
+        return
+    skip = pytest.mark.skip(reason="long fuzz: run with --fuzz-long")
+    for item in items:
+        if "fuzz_long" in item.keywords:
+            item.add_marker(skip)
