@@ -70,7 +70,7 @@ class _Reader:
             try:
                 head, payload = uri.split(",", 1)
                 if ";base64" in head:
-                    return base64.b64decode(payload, validate=False)
+                    return base64.b64decode(payload, validate=True)
                 return unquote_to_bytes(payload)
             except Exception as e:  # noqa: BLE001 - any decode error is bad input
                 raise self.err(place, f"bad data URI ({e})") from None

@@ -192,7 +192,8 @@ def _channel(d: Doc, place: str, ch: dict, samplers: list, targets: list[int]) -
     if ch["sampler"] >= len(samplers):
         raise d.err(place + ".sampler", "UNRESOLVED_REFERENCE", f"sampler {ch['sampler']} does not exist")
     path = ch["target"].get("path")
-    check_kind(d, path, ("enum", set(ANIMATION_OUTPUT_FORMATS) | {"pointer"}), place + ".target.path")
+    pointer = {"pointer"} if "KHR_animation_pointer" in d.doc.get("extensionsUsed", []) else set()
+    check_kind(d, path, ("enum", set(ANIMATION_OUTPUT_FORMATS) | pointer), place + ".target.path")
     node = ch["target"].get("node")
     if node is None or path == "pointer":
         return
@@ -228,6 +229,8 @@ def _material(d: Doc, i: int, m: dict) -> None:
             if key in info:
                 check_kind(d, info[key], kind, f"{iplace}.{key}")
         tt = info.get("extensions", {}).get("KHR_texture_transform")
+        if tt is not None:
+            check_kind(d, tt, "dict", f"{iplace}.extensions.KHR_texture_transform")
         for key, kind in (("offset", ("nums", 2, None, None)), ("scale", ("nums", 2, None, None)), ("rotation", ("nums", 0, None, None)), ("texCoord", "uint")):
             if isinstance(tt, dict) and key in tt:
                 check_kind(d, tt[key], kind, f"{iplace}.extensions.KHR_texture_transform.{key}")
