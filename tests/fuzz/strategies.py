@@ -491,7 +491,7 @@ def json_edit_cases(draw, seeds: tuple[Seed, ...]) -> Case:
     kind = draw(st.sampled_from(sorted(JSON_EDITS)))
     what = JSON_EDITS[kind](draw, doc)
     if what is None:  # not applicable to this seed: fall back to a random set
-        what = _edit_set(draw, doc)
+        kind, what = "set", _edit_set(draw, doc)
     data, suffix = encode(doc, seed.blob, fmt)
     return Case(seed.name, f"{kind}: {what}", data, suffix)
 

@@ -12,7 +12,7 @@ failures are collected by class instead of raised, so one run lists every class 
 its smallest example (saved under ``--fuzz-save`` or pytest's basetemp) rather than
 stopping, and shrinking, at the first.
 
-CI mode (default): about 400 cases, ~1 minute on two cores.  ``--fuzz-long`` runs
+CI mode (default): 1,200 cases, ~45 s for this module on two cores.  ``--fuzz-long`` runs
 ``--fuzz-cases`` (10,000) over the built seeds and the big avatars.
 """
 
@@ -27,8 +27,8 @@ from tests.fuzz.harness import Fuzzer, Worker, judge
 from tests.fuzz.seeds import large_seeds, small_seeds
 from tests.fuzz.strategies import byte_cases, json_edit_cases, recipe_cases, recipe_seeds
 
-# CI case counts per test: ~70 ms a GLB case (inspect + round trip + Khronos), ~40 ms a recipe
-CI_CASES = {"bytes": 140, "json": 220, "recipes": 100}
+# CI case counts per test (~30 s of cases on two cores): ~30 ms a byte case, ~20 ms a JSON edit or a recipe
+CI_CASES = {"bytes": 350, "json": 600, "recipes": 250}
 # shares of --fuzz-cases in the long run
 LONG_SHARES = {"bytes": 0.35, "json": 0.5, "recipes": 0.15}
 
@@ -87,18 +87,15 @@ def test_seeds_are_valid(fuzzer):
         assert fuzzer.failures.khronos_checked >= 2 * len(small_seeds())
 
 
-@pytest.mark.parametrize(
-    "what, expect",
-    [("segfault", "crash:SIGSEGV"), ("hang", "hang"), ("memory", "memory"), ("exit0", None)],
-)
-def test_harness_catches(what, expect):
-    """A segfault, a hang and an allocation over the limit are failures of their class, and the worker survives."""
-    w = Worker(timeout=4.0)
+def test_harness_catches_crash_hang_and_memory():
+    """A segfault, a hang and an allocation over the limit are failures of their class; the worker restarts each time."""
+    w = Worker(timeout=2.0)
     try:
-        res = w.request({"op": "selftest", "what": what})
-        classes = [c for c, _ in judge(res, names="x")]
-        assert classes == ([expect] if expect else []), res
-        assert w.cli(["schema"])["code"] == 0  # restarted after a death or a kill
+        for what, expect in (("segfault", "crash:SIGSEGV"), ("hang", "hang"), ("memory", "memory"), ("exit0", None)):
+            res = w.request({"op": "selftest", "what": what})
+            assert [c for c, _ in judge(res, names="x")] == ([expect] if expect else []), (what, res)
+        assert w.cli(["schema"])["code"] == 0
+        assert w.starts == 3  # first start, then after the segfault and the hang (a MemoryError leaves it alive)
         assert w.hello["rlimit_as"] > w.hello["idle"]["VmSize"]
     finally:
         w.close()
