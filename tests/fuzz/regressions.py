@@ -192,6 +192,22 @@ def _png_truncated_view(doc):
     doc["bufferViews"][doc["images"][0]["bufferView"]]["byteLength"] = 20
 
 
+def _offset_without_view(doc):
+    acc = _acc(doc, "indices")  # the fuzz flipped "bufferView" to "bufferVieW": all-zero indices, still in range
+    acc["byteOffset"] = 0
+    acc["bufferVieW"] = acc.pop("bufferView")
+
+
+def _anim_output_stride(doc):
+    acc = doc["accessors"][doc["animations"][0]["samplers"][2]["output"]]
+    doc["bufferViews"][acc["bufferView"]]["byteStride"] = 4
+
+
+def _no_bounds(doc):
+    acc = doc["accessors"][doc["meshes"][0]["primitives"][0]["targets"][0]["POSITION"]]
+    del acc["min"], acc["max"]
+
+
 def _deep_doc(depth: int) -> Callable[[], bytes]:
     def build() -> bytes:
         doc = {"asset": {"version": "2.0"}, "extras": raw("[" * depth + "]" * depth)}
@@ -290,6 +306,13 @@ CASES: dict[str, tuple[Callable[[], bytes], str | None]] = {
     "node_name_not_string.glb": (_edit("quantised", _set("nodes.0.name", 72)), "TYPE_MISMATCH"),
     "mesh_name_not_string.glb": (_edit("strips_fans", _set("meshes.0.name", -2.059271016445098e16)), "TYPE_MISMATCH"),
     "scene_nodes_empty.glb": (_edit("tube_3_joints", _set("scenes.0.nodes", [])), "EMPTY_ENTITY"),
+    "accessor_offset_without_bufferview.glb": (_edit("strips_fans", _offset_without_view), "UNSATISFIED_DEPENDENCY"),
+    "node_skin_without_mesh.glb": (_edit("skinned_morph", _delete("nodes.3.mesh")), "UNSATISFIED_DEPENDENCY"),
+    "morph_position_without_bounds.glb": (_edit("skinned_morph", _no_bounds), "MESH_PRIMITIVE_POSITION_ACCESSOR_WITHOUT_BOUNDS"),
+    "extension_quantization_not_required.glb": (_edit("strips_fans", _set("extensionsUsed", ["KHR_mesh_quantization"])), "NON_REQUIRED_EXTENSION"),
+    "animation_output_bytestride.glb": (_edit("animated", _anim_output_stride), "ANIMATION_SAMPLER_ACCESSOR_WITH_BYTESTRIDE"),
+    "node_matrix_shear.glb": (_edit("strips_fans", _set("nodes.0.matrix", [1, 0, 0, 0, 0.5, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1])), "NODE_MATRIX_NON_TRS"),
+    "node_matrix_huge.glb": (_edit("strips_fans", _set("nodes.0.matrix", [1e308, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1])), "NODE_MATRIX_NON_TRS"),
     # images
     # (Khronos only warns on these two: it reads PNG headers, not their CRCs or pixels; the tool must decode)
     "png_corrupt_header.glb": (_bin("textured_png", _png(_png_bad_ihdr)), None),

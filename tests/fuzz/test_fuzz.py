@@ -123,7 +123,8 @@ def test_fuzz_recipes(fuzzer, request):
 def test_fuzz_long(fuzzer, request, kind):
     """``--fuzz-long``: thousands of cases; the big avatars join the built seeds (1 case in ~15)."""
     n = max(1, round(request.config.getoption("--fuzz-cases") * LONG_SHARES[kind]))
-    seeds = small_seeds() * 2 + large_seeds()
+    small, large = small_seeds(), large_seeds()
+    seeds = small[:3] + large[:1] + small[3:] + small + large[1:]  # Hypothesis favours early entries: spread the big ones
     if kind == "bytes":
         _run(fuzzer, request, "long_glb_bytes", byte_cases(seeds), n, _glb(fuzzer))
     elif kind == "json":
