@@ -135,6 +135,8 @@ def load_recipe(path) -> tuple[BaseModel, Path]:
         raise InputError(path, "TOML", str(e)) from None
     except UnicodeDecodeError as e:
         raise InputError(path, "TOML", f"not UTF-8 text ({e})") from None
+    except RecursionError:
+        raise InputError(path, "TOML", "arrays or tables nested too deeply to parse") from None
     rec = parse_recipe(data, str(path))
     return rec, path.resolve().parent
 

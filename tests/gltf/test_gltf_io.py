@@ -77,7 +77,7 @@ def test_quantised_normalised_and_sparse_decoded(tmp_path):
     doc["bufferViews"] += [{"buffer": 0, "byteOffset": o1, "byteLength": 4}, {"buffer": 0, "byteOffset": o2, "byteLength": len(vals)}]
     nv = len(doc["bufferViews"])
     doc["accessors"].append(
-        {"componentType": 5126, "count": len(uv), "type": "VEC3", "sparse": {"count": 2, "indices": {"bufferView": nv - 2, "componentType": 5123}, "values": {"bufferView": nv - 1}}}
+        {"componentType": 5126, "count": len(uv), "type": "VEC3", "min": [0, 0, 0], "max": [0, 2, 1], "sparse": {"count": 2, "indices": {"bufferView": nv - 2, "componentType": 5123}, "values": {"bufferView": nv - 1}}}
     )
     prim["targets"] = [{"POSITION": len(doc["accessors"]) - 1}]
     doc["buffers"][0]["byteLength"] = len(blob)

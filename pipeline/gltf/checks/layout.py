@@ -86,7 +86,7 @@ def check(d: Doc) -> None:
             raise d.err(f"bufferViews[{vi}]", "MESH_PRIMITIVE_ACCESSOR_WITHOUT_BYTESTRIDE", "byteStride must be defined when two or more vertex accessors use the same buffer view")
     for i, s in enumerate(d.array("skins")):
         if s.get("inverseBindMatrices") is not None:
-            a = use(d, s["inverseBindMatrices"], IBM_FORMATS, f"skins[{i}].inverseBindMatrices", "SKIN_IBM_INVALID_FORMAT", strided=False)
+            a = use(d, s["inverseBindMatrices"], IBM_FORMATS, f"skins[{i}].inverseBindMatrices", "SKIN_IBM_INVALID_FORMAT", "SKIN_IBM_ACCESSOR_WITH_BYTESTRIDE")
             if a["count"] < len(s["joints"]):
                 raise d.err(f"skins[{i}].inverseBindMatrices", "INVALID_IBM_ACCESSOR_COUNT", f"{a['count']} matrices for {len(s['joints'])} joints")
     for i, im in enumerate(d.array("images")):
@@ -119,7 +119,7 @@ def _accessor(d: Doc, i: int, a: dict, longest_backed: int) -> None:
     if "bufferView" in a:
         _fits(d, place, a["bufferView"], a.get("byteOffset", 0), count, size, size * ncomp)
     else:
-        if a.get("byteOffset", 0):
+        if "byteOffset" in a:
             raise d.err(f"{place}.byteOffset", "UNSATISFIED_DEPENDENCY", "byteOffset needs a bufferView")
         if count > max(longest_backed, a.get("sparse", {}).get("count", 0) if isinstance(a.get("sparse"), dict) else 0):
             raise d.err(f"{place}.count", "AVATAR_ACCESSOR_COUNT_UNBACKED", f"count {count} with no bufferView is longer than any accessor with data ({longest_backed})")
@@ -167,13 +167,13 @@ def format_of(a: dict) -> tuple[str, int, bool]:
     return a["type"], a["componentType"], bool(a.get("normalized", False))
 
 
-def use(d: Doc, ai: int, allowed: set, place: str, code: str, *, strided: bool = True) -> dict:
-    """Accessor ``ai`` used at ``place`` has an ``allowed`` format; ``strided=False`` uses forbid byteStride."""
+def use(d: Doc, ai: int, allowed: set, place: str, code: str, stride_code: str | None = None) -> dict:
+    """Accessor ``ai`` used at ``place`` has an ``allowed`` format; uses with a ``stride_code`` forbid byteStride."""
     a = d.array("accessors")[ai]
     if format_of(a) not in allowed:
         raise d.err(place, code, f"accessor {ai} is {_name(format_of(a))}; must be one of {', '.join(sorted(map(_name, allowed)))}")
-    if not strided and "bufferView" in a and "byteStride" in d.array("bufferViews")[a["bufferView"]]:
-        raise d.err(place, code.rsplit("_INVALID_FORMAT", 1)[0] + "_ACCESSOR_WITH_BYTESTRIDE", f"the buffer view of accessor {ai} must not have byteStride")
+    if stride_code and "bufferView" in a and "byteStride" in d.array("bufferViews")[a["bufferView"]]:
+        raise d.err(place, stride_code, f"the buffer view of accessor {ai} must not have byteStride")
     return a
 
 
@@ -205,13 +205,15 @@ def _primitive(d: Doc, place: str, p: dict, quantized: bool, vertex_views: dict)
     if pos is not None and not {"min", "max"} <= set(d.array("accessors")[pos]):
         raise d.err(place + ".attributes.POSITION", "MESH_PRIMITIVE_POSITION_ACCESSOR_WITHOUT_BOUNDS", "accessor.min and accessor.max must be defined for POSITION")
     if p.get("indices") is not None:
-        use(d, p["indices"], INDEX_FORMATS, place + ".indices", "MESH_PRIMITIVE_INDICES_ACCESSOR_INVALID_FORMAT", strided=False)
+        use(d, p["indices"], INDEX_FORMATS, place + ".indices", "MESH_PRIMITIVE_INDICES_ACCESSOR_INVALID_FORMAT", "MESH_PRIMITIVE_INDICES_ACCESSOR_WITH_BYTESTRIDE")
     for ti, t in enumerate(p.get("targets") or []):
         for sem, ai in t.items():
             tplace = f"{place}.targets[{ti}].{sem}"
             if sem not in attrs:
                 raise d.err(tplace, "MESH_PRIMITIVE_MORPH_TARGET_NO_BASE_ACCESSOR", f"the primitive has no {sem} attribute")
             a = _attribute(d, tplace, sem, ai, MORPH_FORMATS, QUANTIZED_MORPH_FORMATS if quantized else {})
+            if sem == "POSITION" and not {"min", "max"} <= set(a):
+                raise d.err(tplace, "MESH_PRIMITIVE_POSITION_ACCESSOR_WITHOUT_BOUNDS", "accessor.min and accessor.max must be defined for POSITION")
             if a["count"] != counts[sem]:
                 raise d.err(tplace, "MESH_PRIMITIVE_MORPH_TARGET_INVALID_ATTRIBUTE_COUNT", f"count {a['count']} differs from the base accessor's {counts[sem]}")
 

@@ -16,6 +16,7 @@ from pipeline.gltf.checks.schema import check_kind, index
 from pipeline.gltf.extensions import khr_materials
 
 UNIT_QUATERNION_TOLERANCE = 0.00769  # the validator's unitLengthThresholdVec4
+STRIDE_CODE = "ANIMATION_SAMPLER_ACCESSOR_WITH_BYTESTRIDE"
 TRS_TOLERANCE = 5e-5  # the validator's matrix decomposition tolerance
 ANIMATION_OUTPUT_FORMATS = {
     "translation": formats(["VEC3"], [(F, False)]),
@@ -94,7 +95,9 @@ def _node(d: Doc, i: int, n: dict, targets: list[int]) -> None:
     mesh = n.get("mesh")
     if "weights" in n and (mesh is None or len(n["weights"]) != targets[mesh]):
         raise d.err(place + ".weights", "NODE_WEIGHTS_INVALID", f"{len(n['weights'])} weights for {0 if mesh is None else targets[mesh]} morph targets")
-    if n.get("skin") is not None and mesh is not None:
+    if n.get("skin") is not None and mesh is None:
+        raise d.err(place + ".skin", "UNSATISFIED_DEPENDENCY", "a node with a skin must have a mesh")
+    if n.get("skin") is not None:
         if not any("JOINTS_0" in p["attributes"] for p in d.array("meshes")[mesh]["primitives"]):
             raise d.err(place + ".skin", "NODE_SKIN_WITH_NON_SKINNED_MESH", f"node has skin {n['skin']} but mesh {mesh} has no JOINTS_0")
 
@@ -106,11 +109,12 @@ def _matrices(d: Doc) -> None:
         return
     m = np.array([d.array("nodes")[i]["matrix"] for i in which], dtype=np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
     lin = m[:, :3, :3]
-    scale = np.linalg.norm(lin, axis=1)
-    u, _, vt = np.linalg.svd(lin)
-    error = np.abs(u @ vt * scale[:, None, :] - lin).max(axis=(1, 2))
-    error = np.maximum(error, np.abs(m[:, 3] - [0, 0, 0, 1]).max(axis=1))
-    bad = np.flatnonzero((error >= TRS_TOLERANCE) | (scale.min(axis=1) == 0))
+    with np.errstate(all="ignore"):  # overflowing values give NaN errors, refused below
+        scale = np.linalg.norm(lin, axis=1)
+        u, _, vt = np.linalg.svd(np.nan_to_num(lin))
+        error = np.abs(u @ vt * scale[:, None, :] - lin).max(axis=(1, 2))
+        error = np.maximum(error, np.abs(m[:, 3] - [0, 0, 0, 1]).max(axis=1))
+    bad = np.flatnonzero(~(error < TRS_TOLERANCE) | (scale.min(axis=1) == 0))
     if len(bad):
         raise d.err(f"nodes[{which[bad[0]]}].matrix", "NODE_MATRIX_NON_TRS", "matrix must be decomposable to translation, rotation and scale")
 
@@ -171,7 +175,7 @@ def _animation(d: Doc, i: int, a: dict, targets: list[int]) -> None:
             if key not in s:
                 raise d.err(f"{place}.samplers[{k}]", "UNDEFINED_PROPERTY", f"property {key!r} must be defined")
         check_kind(d, s.get("interpolation", "LINEAR"), ("enum", {"LINEAR", "STEP", "CUBICSPLINE"}), f"{place}.samplers[{k}].interpolation")
-        inp = use(d, s["input"], formats(["SCALAR"], [(F, False)]), f"{place}.samplers[{k}].input", "ANIMATION_SAMPLER_INPUT_ACCESSOR_INVALID_FORMAT")
+        inp = use(d, s["input"], formats(["SCALAR"], [(F, False)]), f"{place}.samplers[{k}].input", "ANIMATION_SAMPLER_INPUT_ACCESSOR_INVALID_FORMAT", STRIDE_CODE)
         if not {"min", "max"} <= set(inp):
             raise d.err(f"{place}.samplers[{k}].input", "ANIMATION_SAMPLER_INPUT_ACCESSOR_WITHOUT_BOUNDS", "accessor.min and accessor.max must be defined")
     seen: dict[tuple, int] = {}
@@ -204,7 +208,7 @@ def _channel(d: Doc, place: str, ch: dict, samplers: list, targets: list[int]) -
     if path == "weights" and not mesh_targets:
         raise d.err(place + ".target", "ANIMATION_CHANNEL_TARGET_NODE_WEIGHTS_NO_MORPHS", f"node {node} has no morph targets")
     s = samplers[ch["sampler"]]
-    out = use(d, s["output"], ANIMATION_OUTPUT_FORMATS[path], f"{place}.sampler output", "ANIMATION_SAMPLER_OUTPUT_ACCESSOR_INVALID_FORMAT")
+    out = use(d, s["output"], ANIMATION_OUTPUT_FORMATS[path], f"{place}.sampler output", "ANIMATION_SAMPLER_OUTPUT_ACCESSOR_INVALID_FORMAT", STRIDE_CODE)
     n_in = d.array("accessors")[s["input"]]["count"]
     cubic = s.get("interpolation") == "CUBICSPLINE"
     if cubic and n_in < 2:

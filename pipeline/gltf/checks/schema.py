@@ -10,6 +10,7 @@ writer, which writes them back unchanged.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterator
 
 from pipeline.gltf import extensions
@@ -23,7 +24,8 @@ TOP_LEVEL_ARRAYS = (
 )
 
 # property -> kind, per top-level array; kinds: "uint" (>= 0), "pos" (>= 1), "bool", "str",
-# ("enum", values), ("nums", length or None, lo, hi), "list", "dict"
+# ("enum", values), ("nums", length or None (any, at least one), lo, hi), "list", "items"
+# (a list of at least one), "dict"; every object may also have a string "name"
 FIELDS = {
     "buffers": {"byteLength": "pos", "uri": "str"},
     "bufferViews": {"byteOffset": "uint", "byteLength": "pos", "byteStride": ("enum", set(range(4, 253, 4))), "target": ("enum", {34962, 34963})},
@@ -37,20 +39,32 @@ FIELDS = {
         "wrapS": ("enum", {33071, 33648, 10497}), "wrapT": ("enum", {33071, 33648, 10497}),
     },
     "nodes": {
-        "children": "list", "matrix": ("nums", 16, None, None), "translation": ("nums", 3, None, None),
+        "children": "items", "matrix": ("nums", 16, None, None), "translation": ("nums", 3, None, None),
         "rotation": ("nums", 4, -1, 1), "scale": ("nums", 3, None, None), "weights": ("nums", None, None, None),
     },
-    "meshes": {"primitives": "list", "weights": ("nums", None, None, None)},
-    "skins": {"joints": "list"},
+    "meshes": {"primitives": "items", "weights": ("nums", None, None, None)},
+    "skins": {"joints": "items"},
     "materials": {
         "alphaMode": ("enum", {"OPAQUE", "MASK", "BLEND"}), "alphaCutoff": ("nums", 0, 0, None), "doubleSided": "bool",
         "emissiveFactor": ("nums", 3, 0, 1), "pbrMetallicRoughness": "dict",
         "normalTexture": "dict", "occlusionTexture": "dict", "emissiveTexture": "dict",
     },
     "cameras": {"type": ("enum", {"perspective", "orthographic"})},
-    "scenes": {"nodes": "list"},
+    "scenes": {"nodes": "items"},
     "textures": {},
-    "animations": {"channels": "list", "samplers": "list"},
+    "animations": {"channels": "items", "samplers": "items"},
+}
+MUST_BE_REQUIRED = {"KHR_mesh_quantization"}  # no reader can ignore it
+# where the objects of extensions the validator knows may sit (owner kinds, see _owner)
+EXTENSION_PLACES = {
+    "KHR_mesh_quantization": set(),
+    "KHR_texture_transform": {"textureInfo"},
+    "KHR_materials_": {"material"},
+    "KHR_texture_basisu": {"texture"},
+    "EXT_texture_webp": {"texture"},
+    "KHR_draco_mesh_compression": {"primitive"},
+    "KHR_lights_punctual": {"document", "node"},
+    "KHR_materials_variants": {"document", "primitive"},
 }
 REQUIRED = {
     "buffers": ("byteLength",),
@@ -87,15 +101,20 @@ def check(d: Doc) -> None:
         raise d.err("asset", "UNDEFINED_PROPERTY", "property 'asset.version' must be defined")
     if not str(info["version"]).startswith("2."):
         raise d.err("asset.version", "UNKNOWN_ASSET_MAJOR_VERSION", f"version {info['version']!r} is not glTF 2.x")
+    for key in ("generator", "copyright", "minVersion"):
+        if key in info:
+            check_kind(d, info[key], "str", f"asset.{key}")
     for name in TOP_LEVEL_ARRAYS:
-        _objects(d, d.doc.get(name, []), name)
+        if name in d.doc:
+            check_kind(d, d.doc[name], "items", name)
+            _objects(d, d.doc[name], name)
     for name, fields in FIELDS.items():
         for i, obj in enumerate(d.array(name)):
             place = f"{name}[{i}]"
             for key in REQUIRED.get(name, ()):
                 if key not in obj:
                     raise d.err(place, "UNDEFINED_PROPERTY", f"property {key!r} must be defined")
-            for key, kind in fields.items():
+            for key, kind in (("name", "str"), *fields.items()):
                 if key in obj:
                     check_kind(d, obj[key], kind, f"{place}.{key}")
     if "scene" in d.doc:
@@ -114,10 +133,12 @@ def check_kind(d: Doc, v, kind, place: str) -> None:
             raise d.err(place, "TYPE_MISMATCH", f"{v!r} is not an integer")
         if v < (1 if kind == "pos" else 0):
             raise d.err(place, "VALUE_NOT_IN_RANGE", f"value {v} is out of range")
-    elif kind in ("bool", "str", "list", "dict"):
-        want = {"bool": bool, "str": str, "list": list, "dict": dict}[kind]
+    elif kind in ("bool", "str", "list", "items", "dict"):
+        want = {"bool": bool, "str": str, "list": list, "items": list, "dict": dict}[kind]
         if not isinstance(v, want):
-            raise d.err(place, "TYPE_MISMATCH", f"{_short(v)} is not a {kind}")
+            raise d.err(place, "TYPE_MISMATCH", f"{_short(v)} is not a {'list' if kind == 'items' else kind}")
+        if kind == "items" and not v:
+            raise d.err(place, "EMPTY_ENTITY", "an empty array is not allowed here")
     elif kind[0] == "enum":
         if isinstance(v, bool) or v not in kind[1]:
             raise d.err(place, "VALUE_NOT_IN_LIST", f"invalid value {_short(v)}")
@@ -130,6 +151,8 @@ def _numbers(d: Doc, v, kind, place: str) -> None:
     values = [v] if length == 0 else v
     if length != 0 and not isinstance(v, list):
         raise d.err(place, "TYPE_MISMATCH", f"{_short(v)} is not an array of numbers")
+    if length is None and not v:
+        raise d.err(place, "EMPTY_ENTITY", "an empty array is not allowed here")
     if length and len(values) != length:
         raise d.err(place, "ARRAY_LENGTH_NOT_IN_LIST", f"invalid array length {len(values)}, expected {length}")
     for k, x in enumerate(values):
@@ -194,11 +217,15 @@ def _extensions(d: Doc) -> None:
     for key, names in (("extensionsUsed", used), ("extensionsRequired", required)):
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
             raise d.err(key, "TYPE_MISMATCH", "must be an array of extension names")
+        if key in d.doc and not names:
+            raise d.err(key, "EMPTY_ENTITY", "an empty array is not allowed here")
         if len(set(names)) != len(names):
             raise d.err(key, "DUPLICATE_ELEMENTS", "an extension is listed twice")
     bad = extensions.refused(used + required)
     if bad:
         raise d.err("extensionsUsed", "AVATAR_UNSUPPORTED_EXTENSION", f"{bad[1]} glTF ({bad[0]}) is not supported; decompress it first (e.g. `gltf-transform copy` or `gltfpack -noq`)")
+    for name in set(used) & MUST_BE_REQUIRED - set(required):
+        raise d.err("extensionsRequired", "NON_REQUIRED_EXTENSION", f"extension {name!r} cannot be optional")
     for name in required:
         if name not in used:
             raise d.err("extensionsRequired", "UNUSED_EXTENSION_REQUIRED", f"extension {name!r} is required but not in extensionsUsed")
@@ -209,22 +236,53 @@ def _extensions(d: Doc) -> None:
 def _depth(d: Doc) -> None:
     """Refuse JSON nested deeper than ``MAX_JSON_DEPTH`` (iteratively: no recursion).
 
-    The same walk checks every ``extensions`` is an object and every ``extras`` too: the
-    model keeps extras as a dict, so any other value would be lost.
+    The same walk checks every ``extensions`` and ``extras`` is an object (the model keeps
+    them as dicts) and that each extension object is declared and sits where it may.
+    Application data inside ``extras`` is only measured for depth.
     """
-    stack = [(d.doc, 1, "")]
+    used = set(d.doc.get("extensionsUsed", [])) if isinstance(d.doc.get("extensionsUsed"), list) else set()
+    stack = [(d.doc, 1, "", False)]
     while stack:
-        obj, depth, place = stack.pop()
+        obj, depth, place, in_extras = stack.pop()
         if depth > MAX_JSON_DEPTH:
             raise d.err(place.lstrip(".") or "JSON", "AVATAR_JSON_TOO_DEEP", f"JSON nested deeper than {MAX_JSON_DEPTH} levels")
-        if isinstance(obj, dict):
-            for key in ("extras", "extensions"):
-                if not isinstance(obj.get(key, {}), dict):
-                    raise d.err(f"{place}.{key}".lstrip("."), "TYPE_MISMATCH", f"{_short(obj[key])} is not an object (the tool keeps {key} as objects)")
-            items = obj.items()
-        else:
-            items = enumerate(obj)
-        stack.extend((c, depth + 1, f"{place}.{k}" if isinstance(k, str) else f"{place}[{k}]") for k, c in items if isinstance(c, (dict, list)))
+        if isinstance(obj, dict) and not in_extras:
+            _extension_objects(d, obj, place, used)
+        items = obj.items() if isinstance(obj, dict) else enumerate(obj)
+        stack.extend(
+            (c, depth + 1, f"{place}.{k}" if isinstance(k, str) else f"{place}[{k}]", in_extras or k == "extras")
+            for k, c in items
+            if isinstance(c, (dict, list))
+        )
+
+
+def _extension_objects(d: Doc, obj: dict, place: str, used: set) -> None:
+    for key in ("extras", "extensions"):
+        if not isinstance(obj.get(key, {}), dict):
+            raise d.err(f"{place}.{key}".lstrip("."), "TYPE_MISMATCH", f"{_short(obj[key])} is not an object (the tool keeps {key} as objects)")
+    for name in obj.get("extensions", {}):
+        where = f"{place}.extensions.{name}".lstrip(".")
+        if name not in used:
+            bad = extensions.refused([name])
+            what = f"; it marks {bad[1]} data, which the tool cannot read: decompress first (gltfpack -noq or gltf-transform copy)" if bad else ""
+            raise d.err(where, "UNDECLARED_EXTENSION", f"extension {name!r} is not declared in extensionsUsed{what}")
+        allowed = EXTENSION_PLACES.get(name)
+        if allowed is None:
+            allowed = next((v for k, v in EXTENSION_PLACES.items() if k.endswith("_") and name.startswith(k)), None)
+        if allowed is not None and _owner(place) not in allowed:
+            raise d.err(where, "UNEXPECTED_EXTENSION_OBJECT", f"{name} cannot sit on this object")
+
+
+def _owner(place: str) -> str:
+    """Kind of the object at ``place`` (``.materials[0]`` -> ``material``) for extension placement."""
+    if not place:
+        return "document"
+    top = re.fullmatch(r"\.(\w+)\[\d+\]", place)
+    if top:
+        return top.group(1)[:-1] if top.group(1) != "meshes" else "mesh"
+    if re.search(r"\.primitives\[\d+\]$", place):
+        return "primitive"
+    return "textureInfo" if place.endswith("Texture") else "other"
 
 
 def _is_int(v) -> bool:
