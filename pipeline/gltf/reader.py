@@ -34,6 +34,7 @@ from pipeline.gltf.asset import (
     TextureRef,
 )
 from pipeline.gltf.checks import Doc, check_document, values
+from pipeline.gltf.checks.layout import NUM_COMPONENTS
 
 COMPONENT_DTYPES = {
     5120: np.int8,
@@ -43,7 +44,6 @@ COMPONENT_DTYPES = {
     5125: np.uint32,
     5126: np.float32,
 }
-NUM_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 KNOWN_TOP_LEVEL = {
     "asset", "scene", "scenes", "nodes", "meshes", "accessors", "bufferViews", "buffers",
     "materials", "textures", "images", "samplers", "skins", "animations", "cameras",
