@@ -266,7 +266,7 @@ def _read_primitive(r: _Reader, place: str, p: dict, joint_limit: int | None) ->
         values.indices(r.checked, f"{place}.indices", raw, n, r.doc["accessors"][p["indices"]]["componentType"])
         idx = raw.astype(np.uint32)
     mode = p.get("mode", 4)
-    if mode in (5, 6):
+    if mode in (5, 6) and (n if idx is None else len(idx)) >= 3:  # shorter ones draw nothing: kept as they are
         idx = _strip_fan_to_list(idx if idx is not None else np.arange(n, dtype=np.uint32), mode)
         mode = 4
     targets = [{k: r.accessor(ai, f"{place}.targets[{ti}].{k}").astype(np.float32) for k, ai in t.items()} for ti, t in enumerate(p.get("targets") or [])]

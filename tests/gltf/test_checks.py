@@ -109,3 +109,19 @@ def test_strict_json_refuses_nan_and_overflow(tmp_path):
         with pytest.raises(InputError, match="INVALID_JSON"):
             parse_json(tmp_path / "x.gltf", text, "JSON")
     assert parse_json(tmp_path / "x.gltf", json.dumps({"a": 1.5e300}).encode(), "JSON") == {"a": 1.5e300}
+
+
+def test_strip_too_short_to_draw_is_kept_not_emptied(tmp_path, parts):
+    """A strip of one index draws nothing; converting it would write a count-0 accessor (invalid)."""
+
+    def edit(doc, blob):
+        prim = doc["meshes"][0]["primitives"][0]
+        prim["mode"] = 5
+        doc["accessors"][prim["indices"]]["count"] = 1
+
+    a = _load(tmp_path, parts, edit)
+    prim = a.meshes[0].primitives[0]
+    assert prim.mode == 5 and len(prim.indices) == 1 and prim.triangle_count == 0
+    doc, _ = glb_parts(gltf_io.to_glb_bytes(a))
+    assert doc["meshes"][0]["primitives"][0]["mode"] == 5
+    assert min(acc["count"] for acc in doc["accessors"]) >= 1
