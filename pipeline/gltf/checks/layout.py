@@ -192,12 +192,9 @@ def _primitive(d: Doc, place: str, p: dict, quantized: bool, vertex_views: dict)
     counts = {}
     for sem, ai in attrs.items():
         counts[sem] = _attribute(d, f"{place}.attributes.{sem}", sem, ai, ATTRIBUTE_FORMATS, QUANTIZED_ATTRIBUTE_FORMATS if quantized else {})["count"]
-        a = d.array("accessors")[ai]
-        if "bufferView" in a:
-            vertex_views.setdefault(a["bufferView"], set()).add(ai)
-            view = d.array("bufferViews")[a["bufferView"]]
-            if (view.get("byteOffset", 0) + a.get("byteOffset", 0)) % 4 or view.get("byteStride", 4) % 4:
-                raise d.err(f"{place}.attributes.{sem}", "MESH_PRIMITIVE_ACCESSOR_UNALIGNED", "vertex attribute data must be aligned to 4-byte boundaries")
+        if "bufferView" in d.array("accessors")[ai]:
+            vertex_views.setdefault(d.array("accessors")[ai]["bufferView"], set()).add(ai)
+        _aligned(d, f"{place}.attributes.{sem}", ai)
     if len(set(counts.values())) > 1:
         raise d.err(place + ".attributes", "MESH_PRIMITIVE_UNEQUAL_ACCESSOR_COUNT", f"attribute counts differ: {counts}")
     _semantic_sets(d, place, attrs)
@@ -207,8 +204,11 @@ def _primitive(d: Doc, place: str, p: dict, quantized: bool, vertex_views: dict)
     if p.get("indices") is not None:
         use(d, p["indices"], INDEX_FORMATS, place + ".indices", "MESH_PRIMITIVE_INDICES_ACCESSOR_INVALID_FORMAT", "MESH_PRIMITIVE_INDICES_ACCESSOR_WITH_BYTESTRIDE")
     for ti, t in enumerate(p.get("targets") or []):
+        if not t:
+            raise d.err(f"{place}.targets[{ti}]", "EMPTY_ENTITY", "a morph target needs at least one attribute")
         for sem, ai in t.items():
             tplace = f"{place}.targets[{ti}].{sem}"
+            _aligned(d, tplace, ai)
             if sem not in attrs:
                 raise d.err(tplace, "MESH_PRIMITIVE_MORPH_TARGET_NO_BASE_ACCESSOR", f"the primitive has no {sem} attribute")
             a = _attribute(d, tplace, sem, ai, MORPH_FORMATS, QUANTIZED_MORPH_FORMATS if quantized else {})
@@ -216,6 +216,16 @@ def _primitive(d: Doc, place: str, p: dict, quantized: bool, vertex_views: dict)
                 raise d.err(tplace, "MESH_PRIMITIVE_POSITION_ACCESSOR_WITHOUT_BOUNDS", "accessor.min and accessor.max must be defined for POSITION")
             if a["count"] != counts[sem]:
                 raise d.err(tplace, "MESH_PRIMITIVE_MORPH_TARGET_INVALID_ATTRIBUTE_COUNT", f"count {a['count']} differs from the base accessor's {counts[sem]}")
+
+
+def _aligned(d: Doc, place: str, ai: int) -> None:
+    """Vertex elements start on 4-byte boundaries (the validator's rule: offset, and packed length)."""
+    a = d.array("accessors")[ai]
+    if "bufferView" not in a:
+        return
+    elem = COMPONENT_SIZE[a["componentType"]] * NUM_COMPONENTS[a["type"]]
+    if a.get("byteOffset", 0) % 4 or ("byteStride" not in d.array("bufferViews")[a["bufferView"]] and elem % 4):
+        raise d.err(place, "MESH_PRIMITIVE_ACCESSOR_UNALIGNED", "vertex attribute data must be aligned to 4-byte boundaries")
 
 
 def _attribute(d: Doc, place: str, sem: str, ai: int, formats: dict, extra: dict) -> dict:
