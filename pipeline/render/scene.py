@@ -103,7 +103,12 @@ class _MaterialCache:
             px = np.ascontiguousarray(px[..., [1, 2, 0, 3]])
         if alpha_cutoff is not None:
             px[..., 3] = np.where(rgba[..., 3] * alpha_scale >= alpha_cutoff, 255, 0).astype(np.uint8)
-        px = np.ascontiguousarray(px[..., : len(channels)]) if channels in ("RGB", "RGBA") else px
+        if channels == "RGB":
+            # uploaded as opaque RGBA: GL reads rows 4-byte aligned (GL_UNPACK_ALIGNMENT), so
+            # 3-byte texels in rows whose length is not a multiple of 4 (a 2x2 RGB skin
+            # texture) would be read skewed and render in the wrong colours
+            px[..., 3] = 255
+            channels = "RGBA"
         kw = {}
         if tex.sampler is not None and tex.sampler < len(a.samplers):
             s = a.samplers[tex.sampler]
