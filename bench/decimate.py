@@ -37,8 +37,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pipeline.gltf import io as gltf_io  # noqa: E402
 from pipeline.anim.skinning import posed_positions  # noqa: E402
+from pipeline.gltf import io as gltf_io  # noqa: E402
 from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive  # noqa: E402
 from pipeline.mesh.decimation import decimate_primitive  # noqa: E402
 from pipeline.mesh.geom_error import hausdorff  # noqa: E402

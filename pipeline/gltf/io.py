@@ -49,7 +49,7 @@ def load(path) -> Asset:
         return build_asset(path, doc, bin_chunk)
     except InputError:
         raise
-    except (KeyError, TypeError, ValueError, IndexError) as e:
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as e:
         raise InputError(path, "document", f"malformed glTF ({type(e).__name__}: {e})") from None
 
 

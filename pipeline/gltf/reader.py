@@ -35,6 +35,7 @@ from pipeline.gltf.asset import (
 )
 from pipeline.gltf.checks import Doc, check_document, values
 from pipeline.gltf.checks.layout import NUM_COMPONENTS
+from pipeline.gltf.extensions import ext_meshopt_compression
 
 COMPONENT_DTYPES = {
     5120: np.int8,
@@ -61,6 +62,7 @@ class _Reader:
         self.bin_chunk = bin_chunk
         self.checked = checked
         self._buffers: dict[int, bytes] = {}
+        self._decoded: dict[int, bytes] = {}  # buffer view -> decompressed bytes
 
     def err(self, place: str, msg: str) -> InputError:
         return InputError(self.path, place, msg)
@@ -96,12 +98,22 @@ class _Reader:
         return data
 
     def view_bytes(self, vi: int, place: str) -> tuple[bytes, int]:
-        """Buffer and start offset of buffer view ``vi`` (refused codecs are errors here)."""
+        """Buffer and start offset of buffer view ``vi``; meshopt-compressed views come decoded."""
         v = self.doc["bufferViews"][vi]
         bad = extensions.refused(v.get("extensions", {}))
         if bad:
             raise self.err(f"bufferViews[{vi}]", f"{bad[1]} data; decompress first (gltfpack -noq or gltf-transform copy)")
-        return self.buffer(v["buffer"]), v.get("byteOffset", 0)
+        packed = ext_meshopt_compression.compression(v)
+        if packed is None:
+            return self.buffer(v["buffer"]), v.get("byteOffset", 0)
+        if vi not in self._decoded:
+            src = self.buffer(packed["buffer"])
+            start = packed.get("byteOffset", 0)
+            try:
+                self._decoded[vi] = ext_meshopt_compression.decode(packed, src[start : start + packed["byteLength"]])
+            except ValueError as e:
+                raise self.checked.err(f"bufferViews[{vi}].extensions", "AVATAR_MESHOPT_DATA_INVALID", f"compressed data does not decode ({e})") from None
+        return self._decoded[vi], 0
 
     def accessor(self, ai: int, place: str) -> np.ndarray:
         """Accessor ``ai`` as a ``(count, components)`` array, sparse applied, normalised to float."""
@@ -168,14 +180,19 @@ def _read_document(asset: Asset, doc: dict, info: dict) -> None:
     asset.asset_info = dict(info)
     asset.extras = dict(doc.get("extras", {}) or {})
     asset.extensions = dict(doc.get("extensions", {}) or {})
-    asset.extensions_used = list(doc.get("extensionsUsed", []))
-    asset.extensions_required = list(doc.get("extensionsRequired", []))
+    asset.extensions_used = _kept(doc.get("extensionsUsed", []))
+    asset.extensions_required = _kept(doc.get("extensionsRequired", []))
     for k in doc:
         if k not in KNOWN_TOP_LEVEL:
             asset.warnings.append(f"top-level key {k!r} is not glTF 2.0 and is not carried")
     asset.scenes = [dict(s) for s in doc.get("scenes", [])]
     asset.scene = doc.get("scene", 0 if asset.scenes else None)
     asset.cameras = [dict(c) for c in doc.get("cameras", [])]
+
+
+def _kept(names: list[str]) -> list[str]:
+    """Extension names the model still uses: decoded codecs (meshopt, quantization) are gone."""
+    return [n for n in names if (ext := extensions.lookup(n)) is None or ext.read != "decoded"]
 
 
 def _read_textures(r: _Reader, asset: Asset) -> None:

@@ -26,6 +26,7 @@ import numpy as np
 
 from pipeline.anim.skinning import apply_morphs, joint_matrices, morph_weights_by_name
 from pipeline.gltf.asset import Asset, Material, SubMesh
+from pipeline.gltf.extensions import khr_texture_transform
 from pipeline.render.backend import pyrender_module
 from pipeline.texture.images import decode_image
 
@@ -168,6 +169,26 @@ class _MaterialCache:
         return self.cache[index]
 
 
+def _texcoords(prim, material) -> dict[str, np.ndarray]:
+    """pyrender's ``texcoord_0``: the UV set the base colour samples, its KHR_texture_transform applied.
+
+    pyrender samples every map with one UV set and knows no texture transform, so the base
+    colour's set and transform stand for all maps (gltfpack's quantized UVs rely on the
+    transform: without it the irises of a packed avatar sample the wrong texels).
+    """
+    ref = material.base_color_texture if material is not None else None
+    if ref is None:
+        ref = next(iter(material.texture_refs().values()), None) if material is not None else None
+    name = f"TEXCOORD_{khr_texture_transform.tex_coord(ref) if ref is not None else 0}"
+    if name not in prim.attributes:
+        return {}
+    uv = prim.attributes[name].astype(np.float64)
+    m = khr_texture_transform.matrix(ref)
+    uv = uv @ m[:2, :2].T + m[:2, 2]
+    uv[:, 1] = 1.0 - uv[:, 1]
+    return {"texcoord_0": uv.astype(np.float32)}
+
+
 def build_scene(
     asset: Asset,
     world: np.ndarray | None = None,
@@ -197,15 +218,7 @@ def build_scene(
         if nrm is None:
             nrm = _smooth_normals(pos, tris)
         centre = pos.mean(axis=0)
-        kw = {}
-        for k_src, k_dst in (("TEXCOORD_0", "texcoord_0"), ("TEXCOORD_1", "texcoord_1")):
-            if k_src in prim.attributes:
-                uv = prim.attributes[k_src].astype(np.float32).copy()
-                uv[:, 1] = 1.0 - uv[:, 1]
-                kw[k_dst] = uv
-        gm = asset.material_of(prim)
-        if gm is not None and gm.base_color_texture is not None and gm.base_color_texture.tex_coord == 1 and "texcoord_1" in kw:
-            kw["texcoord_0"] = kw["texcoord_1"]  # pyrender samples every map with uv_0
+        kw = _texcoords(prim, asset.material_of(prim))
         if "COLOR_0" in prim.attributes:
             col = prim.attributes["COLOR_0"].astype(np.float32).copy()
             if col.shape[1] == 3:

@@ -14,7 +14,7 @@ from pipeline.gltf.extensions import khr_materials, khr_texture_transform
 from pipeline.gltf.writer import to_document
 from pipeline.mesh.prune import prune
 from pipeline.texture.images import encode_png
-from tests.builders import box_asset, glb_bytes, skinned_strip
+from tests.builders import box_asset, glb_bytes, glb_parts, skinned_strip
 
 
 def test_every_module_registers_one_extension_and_names_are_unique():
@@ -30,17 +30,83 @@ def test_lookup_exact_prefix_and_unknown():
     assert extensions.lookup("KHR_materials_clearcoat") is extensions.lookup("KHR_materials_sheen") is not None
     assert extensions.lookup("KHR_draco_mesh_compression").read == "refused"
     assert extensions.lookup("VENDOR_thing") is None
-    assert extensions.refused(["KHR_texture_transform", "EXT_meshopt_compression"]) == ("EXT_meshopt_compression", "meshopt-compressed")
+    assert extensions.refused(["KHR_texture_transform", "KHR_draco_mesh_compression"]) == ("KHR_draco_mesh_compression", "Draco-compressed")
+    assert extensions.lookup("EXT_meshopt_compression").read == extensions.lookup("KHR_meshopt_compression").read == "decoded"
     assert extensions.refused(["KHR_texture_transform", "VENDOR_thing"]) is None
 
 
-def test_undeclared_meshopt_buffer_view_is_refused_at_its_place(tmp_path):
-    doc, blob = to_document(skinned_strip())
-    doc["bufferViews"][0]["extensions"] = {"EXT_meshopt_compression": {"buffer": 0, "byteLength": 4, "count": 1, "byteStride": 4, "mode": "ATTRIBUTES"}}
-    p = tmp_path / "m.glb"
-    p.write_bytes(glb_bytes(doc, blob))
-    with pytest.raises(InputError, match=r"bufferViews\[0\].*meshopt-compressed"):
-        gltf_io.load(p)
+def _meshopt(asset, name="EXT_meshopt_compression") -> tuple[dict, bytes]:
+    """``asset`` as a GLB document whose every buffer view is meshopt-compressed (as gltfpack -c writes).
+
+    Buffer 1 becomes the fallback (declared, no data); buffer 0 holds the compressed streams.
+    """
+    import meshoptimizer
+
+    doc, blob = to_document(asset)
+    packed = bytearray()
+    for v in doc["bufferViews"]:
+        raw = blob[v.get("byteOffset", 0) : v.get("byteOffset", 0) + v["byteLength"]]
+        acc = next(a for a in doc["accessors"] if a.get("bufferView") == doc["bufferViews"].index(v))
+        is_index = v.get("target") == 34963
+        stride = {5121: 1, 5123: 2, 5125: 4}[acc["componentType"]] if is_index else v["byteLength"] // acc["count"]
+        if is_index:
+            data = meshoptimizer.encode_index_buffer(np.frombuffer(raw, {2: np.uint16, 4: np.uint32}[stride]).astype(np.uint32), acc["count"], acc["count"])
+            mode = "TRIANGLES"
+        else:
+            data = meshoptimizer.encode_vertex_buffer(np.frombuffer(raw, np.uint8).reshape(acc["count"], stride), acc["count"], stride)
+            mode = "ATTRIBUTES"
+        v["extensions"] = {name: {"buffer": 0, "byteOffset": len(packed), "byteLength": len(data), "byteStride": stride, "count": acc["count"], "mode": mode}}
+        v["buffer"] = 1
+        packed += data + b"\0" * (-len(data) % 4)
+    doc["buffers"] = [{"byteLength": len(packed)}, {"byteLength": len(blob), "extensions": {name: {"fallback": True}}}]
+    doc["extensionsUsed"] = sorted(set(doc.get("extensionsUsed", [])) | {name})
+    doc["extensionsRequired"] = sorted(set(doc.get("extensionsRequired", [])) | {name})
+    return doc, bytes(packed)
+
+
+@pytest.mark.parametrize("name", ["EXT_meshopt_compression", "KHR_meshopt_compression"])
+def test_meshopt_views_decode_to_the_uncompressed_arrays_and_leave_the_output(tmp_path, name):
+    a = skinned_strip()
+    plain = gltf_io.load(_saved(tmp_path / "plain.glb", *to_document(a)))
+    doc, blob = _meshopt(a, name)
+    assert len(blob) < len(to_document(a)[1])
+    b = gltf_io.load(_saved(tmp_path / "m.glb", doc, blob))
+    pa, pb = plain.meshes[0].primitives[0], b.meshes[0].primitives[0]
+    for k in pa.attributes:
+        np.testing.assert_array_equal(pa.attributes[k], pb.attributes[k])
+    np.testing.assert_array_equal(_rotated(pa.triangles()), _rotated(pb.triangles()))  # the codec may rotate triangles
+    np.testing.assert_array_equal(pa.targets[0]["POSITION"], pb.targets[0]["POSITION"])
+    np.testing.assert_array_equal(plain.skins[0].inverse_bind_matrices, b.skins[0].inverse_bind_matrices)
+    assert name not in b.extensions_used + b.extensions_required
+    out, _ = glb_parts(gltf_io.to_glb_bytes(b))
+    assert name not in json.dumps(out)
+
+
+def test_corrupt_meshopt_stream_is_a_located_error(tmp_path):
+    doc, blob = _meshopt(skinned_strip())
+    ext = doc["bufferViews"][0]["extensions"]["EXT_meshopt_compression"]
+    bad = bytearray(blob)
+    bad[ext["byteOffset"] : ext["byteOffset"] + ext["byteLength"]] = b"\xff" * ext["byteLength"]
+    with pytest.raises(InputError, match=r"bufferViews\[0\].*AVATAR_MESHOPT_DATA_INVALID"):
+        gltf_io.load(_saved(tmp_path / "bad.glb", doc, bytes(bad)))
+
+
+def test_fallback_buffer_read_without_decoding_is_refused(tmp_path):
+    doc, blob = _meshopt(skinned_strip())
+    del doc["bufferViews"][0]["extensions"]
+    with pytest.raises(InputError, match="AVATAR_MESHOPT_FALLBACK_READ"):
+        gltf_io.load(_saved(tmp_path / "fb.glb", doc, blob))
+
+
+def _rotated(tris: np.ndarray) -> np.ndarray:
+    """Each triangle rotated to start at its smallest index (same winding)."""
+    k = tris.argmin(axis=1)[:, None]
+    return np.take_along_axis(tris, (k + np.arange(3)) % 3, axis=1)
+
+
+def _saved(path, doc, blob):
+    path.write_bytes(glb_bytes(doc, blob))
+    return path
 
 
 def test_draco_primitive_is_refused_at_its_place(tmp_path):

@@ -261,3 +261,19 @@ def test_textures_of_any_size_and_channel_count_render_their_colour(mode, size, 
     want = render_asset(reference, "full", size=48)[12:36, 12:36].astype(int)
     got = render_asset(asset, "full", size=48)[12:36, 12:36].astype(int)
     assert np.abs(got - want).max() <= 3, f"max channel error {np.abs(got - want).max()}"
+
+
+def test_texture_transform_is_applied_to_the_uvs_it_samples_with():
+    """Quantized UVs (gltfpack) rely on KHR_texture_transform; ignoring it samples the wrong texels."""
+    from tests.builders import pattern
+
+    tex = pattern(8, 8, seed=3)
+    plain = _quad(Material(), texture_rgba=tex)
+    packed = _quad(Material(), texture_rgba=tex)
+    prim = packed.meshes[0].primitives[0]
+    prim.attributes["TEXCOORD_0"] = prim.attributes["TEXCOORD_0"] * 0.25 + 0.125
+    packed.materials[0].base_color_texture.extensions = {"KHR_texture_transform": {"offset": [-0.5, -0.5], "scale": [4.0, 4.0]}}
+    want, got = render_asset(plain, "full", size=48).astype(int), render_asset(packed, "full", size=48).astype(int)
+    assert np.abs(want - got).max() <= 2
+    packed.materials[0].base_color_texture.extensions = {}
+    assert np.abs(want - render_asset(packed, "full", size=48).astype(int)).max() > 30  # the check can fail

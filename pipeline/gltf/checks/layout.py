@@ -12,6 +12,7 @@ import re
 
 from pipeline.gltf.checks.doc import Doc
 from pipeline.gltf.checks.schema import check_kind, index
+from pipeline.gltf.extensions import ext_meshopt_compression
 
 F, B, UB, S, US, UI = 5126, 5120, 5121, 5122, 5123, 5125
 COMPONENT_SIZE = {B: 1, UB: 1, S: 2, US: 2, UI: 4, F: 4}
@@ -64,6 +65,7 @@ def check(d: Doc) -> None:
     for i, b in enumerate(d.array("buffers")):
         _buffer(d, i, b)
     for i, v in enumerate(d.array("bufferViews")):
+        _compressed_view(d, i, v)
         end = v.get("byteOffset", 0) + v["byteLength"]
         size = d.array("buffers")[v["buffer"]]["byteLength"]
         if end > size:
@@ -94,7 +96,7 @@ def check(d: Doc) -> None:
 
 
 def _buffer(d: Doc, i: int, b: dict) -> None:
-    if b.get("uri") is not None:
+    if b.get("uri") is not None or _fallback(b):
         return
     if i != 0 or d.bin_length is None:
         raise d.err(f"buffers[{i}]", "BUFFER_MISSING_GLB_DATA", "buffer has no uri and refers to no GLB binary chunk")
@@ -102,6 +104,37 @@ def _buffer(d: Doc, i: int, b: dict) -> None:
         raise d.err(f"buffers[{i}]", "BUFFER_BYTE_LENGTH_MISMATCH", f"the binary chunk holds {d.bin_length} bytes but byteLength is {b['byteLength']} (truncated?)")
     if d.bin_length > b["byteLength"] + 3:
         d.warnings.append(f"buffers[{i}]: the binary chunk is {d.bin_length - b['byteLength']} bytes longer than byteLength")
+
+
+def _compressed_view(d: Doc, i: int, v: dict) -> None:
+    """A meshopt view: its compressed range fits its buffer, it decodes to the view's length,
+    and only compressed views may point into a fallback buffer (which holds no data)."""
+    place = f"bufferViews[{i}]"
+    ext = ext_meshopt_compression.compression(v)
+    if ext is None:
+        if _fallback(d.array("buffers")[v["buffer"]]):
+            raise d.err(place, "AVATAR_MESHOPT_FALLBACK_READ", f"buffer {v['buffer']} is a meshopt fallback with no data, and this view is not compressed")
+        return
+    check_kind(d, ext, "dict", place + ".extensions")
+    for key, kind in (("buffer", "uint"), ("byteOffset", "uint"), ("byteLength", "pos"), ("byteStride", "pos"), ("count", "pos"), ("mode", ("enum", ext_meshopt_compression.MODES)), ("filter", ("enum", ext_meshopt_compression.FILTERS))):
+        if key in ext:
+            check_kind(d, ext[key], kind, f"{place}.extensions.{key}")
+        elif key not in ("byteOffset", "filter"):
+            raise d.err(place + ".extensions", "UNDEFINED_PROPERTY", f"property {key!r} must be defined")
+    index(d, ext["buffer"], "buffers", place + ".extensions.buffer")
+    if ext.get("byteOffset", 0) + ext["byteLength"] > d.array("buffers")[ext["buffer"]]["byteLength"]:
+        raise d.err(place + ".extensions", "BUFFER_VIEW_TOO_LONG", f"compressed bytes do not fit buffer {ext['buffer']}")
+    if ext["count"] * ext["byteStride"] != v["byteLength"]:
+        raise d.err(place + ".extensions", "AVATAR_MESHOPT_LENGTH_MISMATCH", f"count x byteStride = {ext['count'] * ext['byteStride']} but the view's byteLength is {v['byteLength']}")
+    strides = {"ATTRIBUTES": set(range(4, 257, 4))}.get(ext["mode"], {2, 4})
+    if ext["byteStride"] not in strides or (ext["mode"] == "TRIANGLES" and ext["count"] % 3):
+        raise d.err(place + ".extensions", "AVATAR_MESHOPT_INVALID", f"byteStride {ext['byteStride']} / count {ext['count']} invalid for mode {ext['mode']}")
+
+
+def _fallback(b: dict) -> bool:
+    """A meshopt fallback buffer: declared, usually without data, read only through decoding."""
+    ext = ext_meshopt_compression.compression(b)
+    return isinstance(ext, dict) and bool(ext.get("fallback"))
 
 
 def _accessor(d: Doc, i: int, a: dict, longest_backed: int) -> None:

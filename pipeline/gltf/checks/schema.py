@@ -63,6 +63,8 @@ EXTENSION_PLACES = {
     "KHR_texture_basisu": {"texture"},
     "EXT_texture_webp": {"texture"},
     "KHR_draco_mesh_compression": {"primitive"},
+    "EXT_meshopt_compression": {"bufferView", "buffer"},
+    "KHR_meshopt_compression": {"bufferView", "buffer"},
     "KHR_lights_punctual": {"document", "node"},
     "KHR_materials_variants": {"document", "primitive"},
 }
