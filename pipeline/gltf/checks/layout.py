@@ -57,6 +57,9 @@ QUANTIZED_MORPH_FORMATS = {
 }
 INDEX_FORMATS = formats(["SCALAR"], [(UB, False), (US, False), (UI, False)])
 IBM_FORMATS = formats(["MAT4"], [(F, False)])
+# decoded bytes per compressed byte a meshopt view may claim: the codec's best case (runs of
+# zeros) is below 64:1; a larger claim would let a tiny file allocate gigabytes
+MESHOPT_MAX_RATIO = 1024
 SEMANTIC = re.compile(r"^(POSITION|NORMAL|TANGENT|(TEXCOORD|COLOR|JOINTS|WEIGHTS)_(0|[1-9][0-9]*)|_.+)$")
 
 
@@ -126,6 +129,8 @@ def _compressed_view(d: Doc, i: int, v: dict) -> None:
         raise d.err(place + ".extensions", "BUFFER_VIEW_TOO_LONG", f"compressed bytes do not fit buffer {ext['buffer']}")
     if ext["count"] * ext["byteStride"] != v["byteLength"]:
         raise d.err(place + ".extensions", "AVATAR_MESHOPT_LENGTH_MISMATCH", f"count x byteStride = {ext['count'] * ext['byteStride']} but the view's byteLength is {v['byteLength']}")
+    if ext["count"] * ext["byteStride"] > MESHOPT_MAX_RATIO * ext["byteLength"] + 65536:
+        raise d.err(place + ".extensions", "AVATAR_MESHOPT_TOO_LARGE", f"{ext['byteLength']} compressed bytes claim to decode to {ext['count'] * ext['byteStride']}")
     strides = {"ATTRIBUTES": set(range(4, 257, 4))}.get(ext["mode"], {2, 4})
     if ext["byteStride"] not in strides or (ext["mode"] == "TRIANGLES" and ext["count"] % 3):
         raise d.err(place + ".extensions", "AVATAR_MESHOPT_INVALID", f"byteStride {ext['byteStride']} / count {ext['count']} invalid for mode {ext['mode']}")
