@@ -384,3 +384,34 @@ def pattern(w: int, h: int, seed: int) -> np.ndarray:
 
 def quantised(rgba):
     return np.round(rgba * 255) / 255
+
+
+def meshopt_parts(asset, name="EXT_meshopt_compression") -> tuple[dict, bytes]:
+    """``asset`` as a GLB document whose every buffer view is meshopt-compressed (as gltfpack -c writes).
+
+    Buffer 1 becomes the fallback (declared, no data); buffer 0 holds the compressed streams.
+    """
+    import meshoptimizer
+
+    from pipeline.gltf.writer import to_document
+
+    doc, blob = to_document(asset)
+    packed = bytearray()
+    for v in doc["bufferViews"]:
+        raw = blob[v.get("byteOffset", 0) : v.get("byteOffset", 0) + v["byteLength"]]
+        acc = next(a for a in doc["accessors"] if a.get("bufferView") == doc["bufferViews"].index(v))
+        is_index = v.get("target") == 34963
+        stride = {5121: 1, 5123: 2, 5125: 4}[acc["componentType"]] if is_index else v["byteLength"] // acc["count"]
+        if is_index:
+            data = meshoptimizer.encode_index_buffer(np.frombuffer(raw, {2: np.uint16, 4: np.uint32}[stride]).astype(np.uint32), acc["count"], acc["count"])
+            mode = "TRIANGLES"
+        else:
+            data = meshoptimizer.encode_vertex_buffer(np.frombuffer(raw, np.uint8).reshape(acc["count"], stride), acc["count"], stride)
+            mode = "ATTRIBUTES"
+        v["extensions"] = {name: {"buffer": 0, "byteOffset": len(packed), "byteLength": len(data), "byteStride": stride, "count": acc["count"], "mode": mode}}
+        v["buffer"] = 1
+        packed += data + b"\0" * (-len(data) % 4)
+    doc["buffers"] = [{"byteLength": len(packed)}, {"byteLength": len(blob), "extensions": {name: {"fallback": True}}}]
+    doc["extensionsUsed"] = sorted(set(doc.get("extensionsUsed", [])) | {name})
+    doc["extensionsRequired"] = sorted(set(doc.get("extensionsRequired", [])) | {name})
+    return doc, bytes(packed)

@@ -14,7 +14,7 @@ from pipeline.gltf.extensions import khr_materials, khr_texture_transform
 from pipeline.gltf.writer import to_document
 from pipeline.mesh.prune import prune
 from pipeline.texture.images import encode_png
-from tests.builders import box_asset, glb_bytes, glb_parts, skinned_strip
+from tests.builders import box_asset, glb_bytes, glb_parts, meshopt_parts, skinned_strip
 
 
 def test_every_module_registers_one_extension_and_names_are_unique():
@@ -35,40 +35,11 @@ def test_lookup_exact_prefix_and_unknown():
     assert extensions.refused(["KHR_texture_transform", "VENDOR_thing"]) is None
 
 
-def _meshopt(asset, name="EXT_meshopt_compression") -> tuple[dict, bytes]:
-    """``asset`` as a GLB document whose every buffer view is meshopt-compressed (as gltfpack -c writes).
-
-    Buffer 1 becomes the fallback (declared, no data); buffer 0 holds the compressed streams.
-    """
-    import meshoptimizer
-
-    doc, blob = to_document(asset)
-    packed = bytearray()
-    for v in doc["bufferViews"]:
-        raw = blob[v.get("byteOffset", 0) : v.get("byteOffset", 0) + v["byteLength"]]
-        acc = next(a for a in doc["accessors"] if a.get("bufferView") == doc["bufferViews"].index(v))
-        is_index = v.get("target") == 34963
-        stride = {5121: 1, 5123: 2, 5125: 4}[acc["componentType"]] if is_index else v["byteLength"] // acc["count"]
-        if is_index:
-            data = meshoptimizer.encode_index_buffer(np.frombuffer(raw, {2: np.uint16, 4: np.uint32}[stride]).astype(np.uint32), acc["count"], acc["count"])
-            mode = "TRIANGLES"
-        else:
-            data = meshoptimizer.encode_vertex_buffer(np.frombuffer(raw, np.uint8).reshape(acc["count"], stride), acc["count"], stride)
-            mode = "ATTRIBUTES"
-        v["extensions"] = {name: {"buffer": 0, "byteOffset": len(packed), "byteLength": len(data), "byteStride": stride, "count": acc["count"], "mode": mode}}
-        v["buffer"] = 1
-        packed += data + b"\0" * (-len(data) % 4)
-    doc["buffers"] = [{"byteLength": len(packed)}, {"byteLength": len(blob), "extensions": {name: {"fallback": True}}}]
-    doc["extensionsUsed"] = sorted(set(doc.get("extensionsUsed", [])) | {name})
-    doc["extensionsRequired"] = sorted(set(doc.get("extensionsRequired", [])) | {name})
-    return doc, bytes(packed)
-
-
 @pytest.mark.parametrize("name", ["EXT_meshopt_compression", "KHR_meshopt_compression"])
 def test_meshopt_views_decode_to_the_uncompressed_arrays_and_leave_the_output(tmp_path, name):
     a = skinned_strip()
     plain = gltf_io.load(_saved(tmp_path / "plain.glb", *to_document(a)))
-    doc, blob = _meshopt(a, name)
+    doc, blob = meshopt_parts(a, name)
     assert len(blob) < len(to_document(a)[1])
     b = gltf_io.load(_saved(tmp_path / "m.glb", doc, blob))
     pa, pb = plain.meshes[0].primitives[0], b.meshes[0].primitives[0]
@@ -83,7 +54,7 @@ def test_meshopt_views_decode_to_the_uncompressed_arrays_and_leave_the_output(tm
 
 
 def test_corrupt_meshopt_stream_is_a_located_error(tmp_path):
-    doc, blob = _meshopt(skinned_strip())
+    doc, blob = meshopt_parts(skinned_strip())
     ext = doc["bufferViews"][0]["extensions"]["EXT_meshopt_compression"]
     bad = bytearray(blob)
     bad[ext["byteOffset"] : ext["byteOffset"] + ext["byteLength"]] = b"\xff" * ext["byteLength"]
@@ -92,7 +63,7 @@ def test_corrupt_meshopt_stream_is_a_located_error(tmp_path):
 
 
 def test_fallback_buffer_read_without_decoding_is_refused(tmp_path):
-    doc, blob = _meshopt(skinned_strip())
+    doc, blob = meshopt_parts(skinned_strip())
     del doc["bufferViews"][0]["extensions"]
     with pytest.raises(InputError, match="AVATAR_MESHOPT_FALLBACK_READ"):
         gltf_io.load(_saved(tmp_path / "fb.glb", doc, blob))
