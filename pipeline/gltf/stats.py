@@ -26,6 +26,7 @@ platforms' own counters):
 from __future__ import annotations
 
 from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.gltf.extensions import ext_texture_webp
 
 
 def _prim_influences(prim) -> int:
@@ -84,7 +85,7 @@ def totals(asset: Asset, subs: list[SubMesh] | None = None) -> dict:
             mats.add(prim.material)
             for ref in asset.materials[prim.material].texture_refs().values():
                 textures.add(ref.index)
-                src = asset.textures[ref.index].source
+                src = ext_texture_webp.image_of(asset.textures[ref.index])
                 if src is not None:
                     images.add(src)
     tex_bytes = 0

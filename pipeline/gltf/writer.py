@@ -81,11 +81,30 @@ def to_document(asset: Asset) -> tuple[dict, bytes]:
         while len(w.blob) % 4:
             w.blob.append(0)
         doc["buffers"] = [{"byteLength": len(w.blob)}]
-    doc["extensionsUsed"] = sorted(set(asset.extensions_used))
-    doc["extensionsRequired"] = sorted(set(asset.extensions_required))
     doc["extras"] = asset.extras
     doc["extensions"] = asset.extensions
+    present = _extension_names(doc)
+    doc["extensionsUsed"] = sorted(set(asset.extensions_used) & present)
+    doc["extensionsRequired"] = sorted(set(asset.extensions_required) & present)
     return _clean(doc), bytes(w.blob)
+
+
+def _extension_names(doc: dict) -> set[str]:
+    """Names of the extension objects the document holds: the output declares what it uses.
+
+    An op that drops the last WebP texture (merging into PNG atlases) must not leave
+    ``EXT_texture_webp`` required by a file that no longer has one.
+    """
+    names: set[str] = set()
+    stack: list = [doc]
+    while stack:
+        obj = stack.pop()
+        if isinstance(obj, dict):
+            names.update(obj.get("extensions") or {})
+            stack.extend(v for k, v in obj.items() if k != "extras")
+        elif isinstance(obj, list):
+            stack.extend(obj)
+    return names
 
 
 def _write_node(n: Node) -> dict:

@@ -26,7 +26,7 @@ import numpy as np
 
 from pipeline.anim.skinning import apply_morphs, joint_matrices, morph_weights_by_name
 from pipeline.gltf.asset import Asset, Material, SubMesh
-from pipeline.gltf.extensions import khr_texture_transform
+from pipeline.gltf.extensions import ext_texture_webp, khr_texture_transform
 from pipeline.render.backend import pyrender_module
 from pipeline.texture.images import decode_image
 
@@ -94,9 +94,10 @@ class _MaterialCache:
         if ref is None or ref.index >= len(a.textures):
             return None
         tex = a.textures[ref.index]
-        if tex.source is None or tex.source >= len(a.images):
+        src = ext_texture_webp.image_of(tex)
+        if src is None:
             return None
-        rgba = decode_image(a, tex.source)
+        rgba = decode_image(a, src)
         px = np.clip(np.rint(rgba * 255.0), 0, 255).astype(np.uint8)
         if metallic_roughness:
             # glTF stores roughness in G and metallic in B; pyrender's shader reads them

@@ -76,6 +76,7 @@ import xatlas
 from PIL import Image as PILImage
 
 from pipeline.gltf.asset import Asset, Material, TextureRef
+from pipeline.gltf.extensions import ext_texture_webp
 from pipeline.gltf.extensions import khr_texture_transform as tt
 from pipeline.texture.images import decode_image, linear_to_srgb, srgb_to_linear
 
@@ -186,12 +187,12 @@ class _ImageCache:
         self._small: dict[tuple[int, int, int], np.ndarray] = {}
 
     def full(self, tex_index: int) -> np.ndarray | None:
-        tex = self.asset.textures[tex_index]
-        if tex.source is None:
+        src = ext_texture_webp.image_of(self.asset.textures[tex_index])
+        if src is None:
             return None
-        if tex.source not in self._full:
-            self._full[tex.source] = decode_image(self.asset, tex.source).astype(np.float32)
-        return self._full[tex.source]
+        if src not in self._full:
+            self._full[src] = decode_image(self.asset, src).astype(np.float32)
+        return self._full[src]
 
     def for_density(self, tex_index: int, density: float) -> np.ndarray | None:
         """The image prefiltered so that bilinear sampling at ``density`` does not alias."""
@@ -200,7 +201,7 @@ class _ImageCache:
             return img
         h, w = img.shape[:2]
         nw, nh = max(1, round(w * density)), max(1, round(h * density))
-        key = (self.asset.textures[tex_index].source, nw, nh)
+        key = (ext_texture_webp.image_of(self.asset.textures[tex_index]), nw, nh)
         if key not in self._small:
             chans = [np.asarray(PILImage.fromarray(img[..., c]).resize((nw, nh), PILImage.BOX)) for c in range(img.shape[2])]
             self._small[key] = np.stack(chans, axis=2).astype(np.float32)
@@ -696,10 +697,10 @@ def _texels_per_uv(asset: Asset, cache: _ImageCache, m: Material, layout_ref: Te
     for ref in m.texture_refs().values():
         if tt.tex_coord(ref) != tt.tex_coord(layout_ref):
             continue
-        tex = asset.textures[ref.index]
-        if tex.source is None:
+        src = ext_texture_webp.image_of(asset.textures[ref.index])
+        if src is None:
             continue
-        w, h = asset.images[tex.source].size()
+        w, h = asset.images[src].size()
         a = (tt.matrix(ref) @ inv)[:2, :2]
         tu = max(tu, math.hypot(w * a[0, 0], h * a[1, 0]))
         tv = max(tv, math.hypot(w * a[0, 1], h * a[1, 1]))
@@ -1156,7 +1157,7 @@ def _fill_rect(images, ch: _Chart, parts, texel_uv: np.ndarray, rect, asset: Ass
     refs = m.texture_refs()
     for slot, img in images.items():
         ref = refs.get(slot)
-        usable = ref is not None and tt.tex_coord(ref) == tt.tex_coord(lref) and asset.textures[ref.index].source is not None
+        usable = ref is not None and tt.tex_coord(ref) == tt.tex_coord(lref) and ext_texture_webp.image_of(asset.textures[ref.index]) is not None
         if not usable:
             img[ry : ry + rh, rx : rx + rw] = _neutral(slot, m)
             continue

@@ -391,3 +391,29 @@ def test_factor_only_roughness_map_is_small_next_to_a_full_size_occlusion_map(tm
     assert mr is not None and oc is not None and mr.index != oc.index
     assert image_size(b.images[b.textures[mr.index].source].data) == (w // 8, h // 8)
     assert m["texture_bytes_after"] < 2.2 * w * h * 4 * 4 / 3  # base colour + occlusion + a small map
+
+
+def test_webp_textures_merge_into_the_atlas_with_their_pixels(tmp_path):
+    """A WebP base colour (EXT_texture_webp, no fallback) bakes into the atlas as its PNG twin does.
+
+    Before, the atlas decoded only the core ``source`` and wrote constants for WebP textures.
+    """
+    from pipeline.texture.images import decode_rgba
+    from tests.builders import add_texture, pattern, quantised
+    from tests.gltf.test_webp import webp_asset
+
+    tex = quantised(pattern(32, 16, 3))
+    png = skinned_strip()
+    png.materials[0].base_color_texture = TextureRef(add_texture(png, tex))
+    a = webp_asset(tex)
+    _run(a)
+    _run(png)
+    path = tmp_path / "merged.glb"
+    gltf_io.save(a, path)
+    b = gltf_io.load(path)
+    assert "EXT_texture_webp" not in b.extensions_used + b.extensions_required  # the atlas is PNG
+
+    def atlas(x):
+        return decode_rgba(x.images[x.textures[x.materials[0].base_color_texture.index].source].data)
+
+    assert np.array_equal(atlas(b), atlas(png)) and atlas(png)[..., :3].std() > 0.05

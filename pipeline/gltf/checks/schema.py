@@ -87,7 +87,7 @@ REFERENCES = (
     ("accessors", "bufferView", "bufferViews"),
     ("accessors", "sparse.indices.bufferView", "bufferViews"), ("accessors", "sparse.values.bufferView", "bufferViews"),
     ("images", "bufferView", "bufferViews"),
-    ("textures", "source", "images"), ("textures", "sampler", "samplers"),
+    ("textures", "source", "images"), ("textures", "sampler", "samplers"), ("textures", "extensions.EXT_texture_webp.source", "images"),
     ("meshes", "primitives[].indices", "accessors"), ("meshes", "primitives[].material", "materials"),
     ("meshes", "primitives[].attributes{}", "accessors"), ("meshes", "primitives[].targets[]{}", "accessors"),
     ("animations", "samplers[].input", "accessors"), ("animations", "samplers[].output", "accessors"),

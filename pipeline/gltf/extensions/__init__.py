@@ -24,6 +24,7 @@ EXTENSION_MODULES = [
     "khr_mesh_quantization",
     "khr_texture_transform",
     "khr_materials",
+    "ext_texture_webp",
 ]
 
 

@@ -1,0 +1,66 @@
+"""EXT_texture_webp: the WebP image is the texture (stats, renders, pruning, output extension lists)."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from PIL import Image as PILImage
+
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.asset import Image, Texture, TextureRef
+from pipeline.gltf.extensions import ext_texture_webp
+from pipeline.gltf.stats import measure
+from pipeline.mesh.prune import prune
+from tests.builders import glb_parts, pattern, quantised, skinned_strip
+
+
+def webp(rgba: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    PILImage.fromarray(np.clip(np.rint(rgba * 255), 0, 255).astype(np.uint8)).save(buf, format="WEBP", lossless=True)
+    return buf.getvalue()
+
+
+def webp_asset(rgba: np.ndarray, unused_first: bool = False):
+    """The skinned strip with a WebP base colour and no PNG fallback (as gltfpack -tw writes it)."""
+    a = skinned_strip()
+    if unused_first:
+        a.images.append(Image(webp(rgba[::-1]), "image/webp"))
+    a.images.append(Image(webp(rgba), "image/webp"))
+    a.textures.append(Texture(source=None, extensions={"EXT_texture_webp": {"source": len(a.images) - 1}}))
+    a.materials[0].base_color_texture = TextureRef(len(a.textures) - 1)
+    a.extensions_used = a.extensions_required = ["EXT_texture_webp"]
+    return a
+
+
+def test_webp_texture_loads_counts_and_renders(tmp_path):
+    from pipeline.render import render_asset
+
+    tex = quantised(pattern(16, 8, 2))
+    path = tmp_path / "w.glb"
+    gltf_io.save(webp_asset(tex), path)
+    a = gltf_io.load(path)
+    assert a.images[0].mime_type == "image/webp" and ext_texture_webp.image_of(a.textures[0]) == 0
+    assert measure(a)["totals"]["texture_bytes"] > 16 * 8 * 4  # counted from the WebP header (was 0)
+    plain = gltf_io.load(path)
+    plain.materials[0].base_color_texture = None
+    assert np.abs(render_asset(a, "full", size=64).astype(int) - render_asset(plain, "full", size=64).astype(int)).max() > 40
+
+
+def test_prune_keeps_and_remaps_the_webp_image():
+    tex = quantised(pattern(8, 8, 4))
+    a = webp_asset(tex, unused_first=True)
+    keep = a.images[1].data
+    removed = prune(a)
+    assert removed["images"] == 1 and a.images[0].data == keep
+    assert a.textures[0].extensions["EXT_texture_webp"]["source"] == 0
+
+
+def test_output_declares_only_the_extensions_it_holds():
+    a = webp_asset(quantised(pattern(8, 8, 5)))
+    doc, _ = glb_parts(gltf_io.to_glb_bytes(a))
+    assert doc["extensionsRequired"] == ["EXT_texture_webp"]
+    a.materials[0].base_color_texture = None
+    prune(a)
+    doc, _ = glb_parts(gltf_io.to_glb_bytes(a))
+    assert "extensionsUsed" not in doc and "extensionsRequired" not in doc
