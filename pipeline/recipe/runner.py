@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.anim.posespec import resolve_pose_spec
 from pipeline.budget.check import check
 from pipeline.errors import InputError
 from pipeline.files import atomic_write, check_output_dir, check_output_file
@@ -56,6 +57,20 @@ def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool
         shutil.rmtree(staging, ignore_errors=True)
 
 
+def _preflight(rec, asset, src: str) -> None:
+    """What can be checked on the input alone fails before the first step, not minutes later.
+
+    The validation poses (morph names, joints, sign names through the bone map) and the
+    first step's selectors; later steps select from what earlier steps made.
+    """
+    if rec.validation is not None:
+        for pi, pose in enumerate(rec.validation.poses):
+            resolve_pose_spec(asset, pose, source=src, place=f"validation.poses[{pi}]", bone_map=rec.validation.bone_map)
+    if rec.steps:
+        step = rec.steps[0]
+        select(asset, step.select, step.exclude, allow_empty=step.allow_empty, source=src, place=f"steps[0] ({step.op}).select")
+
+
 def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) -> tuple[int, dict, Path]:
     recipe_path = Path(recipe_path)
     src = str(recipe_path)
@@ -69,6 +84,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     for f in (out_path, out_dir / "report.json", out_dir / "report.html"):
         check_output_file(f)
     asset = gltf_io.load(in_path)
+    _preflight(rec, asset, src)
     source_asset = copy.deepcopy(asset)  # the untouched input, for validation
     ops = load_ops()
     report: dict = {"recipe": src, "input_file": str(in_path), "output_file": str(out_path), "input": totals(asset)}

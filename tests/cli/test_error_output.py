@@ -44,3 +44,27 @@ def test_successful_run_still_prints_its_summary(tmp_path, capsys):
     assert lines[0].startswith("input:") and lines[-2].startswith("output:") and lines[-1].startswith("report:"), lines
     assert any(line.strip().startswith("weld") for line in lines), lines
     assert cap.out.lstrip().startswith("{")  # stdout is the report alone
+
+
+@pytest.mark.parametrize(
+    "tail, place",
+    [
+        ('[validation]\nviews = ["face"]\nposes = ["rest", "blink_L=1"]\n', "validation.poses[1]"),
+        ('[validation]\nviews = ["face"]\nposes = ["NOSUCHSIGN@0.5"]\n', "validation.poses[0]"),
+    ],
+    ids=["missing-morph", "unknown-sign"],
+)
+def test_input_only_checks_fail_before_the_first_step(tail, place, tmp_path, capsys, monkeypatch):
+    """A pose naming a morph the avatar lacks was reported after every step had run (a minute on real avatars)."""
+    from pipeline.ops import weld
+
+    def ran(*a, **k):
+        raise AssertionError("a step ran before the input-only checks")
+
+    monkeypatch.setattr(weld, "run", ran)
+    gltf_io.save(box_asset(n_boxes=2), tmp_path / "in.glb")
+    r = tmp_path / "r.toml"
+    r.write_text(f'input = "in.glb"\n[[steps]]\nop = "weld"\n{tail}')
+    assert main(["run", str(r), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {r}: {place}"), err
