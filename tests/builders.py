@@ -8,7 +8,7 @@ import struct
 
 import numpy as np
 
-from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, Texture, trs_matrix
+from pipeline.gltf.asset import Asset, Image, Material, Mesh, Node, Primitive, Sampler, Skin, Texture, TextureRef, trs_matrix
 from pipeline.texture import atlas as atl
 from pipeline.texture.images import encode_png
 
@@ -415,3 +415,26 @@ def meshopt_parts(asset, name="EXT_meshopt_compression") -> tuple[dict, bytes]:
     doc["extensionsUsed"] = sorted(set(doc.get("extensionsUsed", [])) | {name})
     doc["extensionsRequired"] = sorted(set(doc.get("extensionsRequired", [])) | {name})
     return doc, bytes(packed)
+
+
+def webp(rgba: np.ndarray) -> bytes:
+    """Lossless WebP bytes of a float RGBA image."""
+    import io
+
+    from PIL import Image as PILImage
+
+    buf = io.BytesIO()
+    PILImage.fromarray(np.clip(np.rint(rgba * 255), 0, 255).astype(np.uint8)).save(buf, format="WEBP", lossless=True)
+    return buf.getvalue()
+
+
+def webp_asset(rgba: np.ndarray, unused_first: bool = False):
+    """The skinned strip with a WebP base colour and no PNG fallback (as gltfpack -tw writes it)."""
+    a = skinned_strip()
+    if unused_first:
+        a.images.append(Image(webp(rgba[::-1]), "image/webp"))
+    a.images.append(Image(webp(rgba), "image/webp"))
+    a.textures.append(Texture(source=None, extensions={"EXT_texture_webp": {"source": len(a.images) - 1}}))
+    a.materials[0].base_color_texture = TextureRef(len(a.textures) - 1)
+    a.extensions_used = a.extensions_required = ["EXT_texture_webp"]
+    return a

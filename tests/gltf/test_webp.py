@@ -2,35 +2,13 @@
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
-from PIL import Image as PILImage
 
 from pipeline.gltf import io as gltf_io
-from pipeline.gltf.asset import Image, Texture, TextureRef
 from pipeline.gltf.extensions import ext_texture_webp
 from pipeline.gltf.stats import measure
 from pipeline.mesh.prune import prune
-from tests.builders import glb_parts, pattern, quantised, skinned_strip
-
-
-def webp(rgba: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    PILImage.fromarray(np.clip(np.rint(rgba * 255), 0, 255).astype(np.uint8)).save(buf, format="WEBP", lossless=True)
-    return buf.getvalue()
-
-
-def webp_asset(rgba: np.ndarray, unused_first: bool = False):
-    """The skinned strip with a WebP base colour and no PNG fallback (as gltfpack -tw writes it)."""
-    a = skinned_strip()
-    if unused_first:
-        a.images.append(Image(webp(rgba[::-1]), "image/webp"))
-    a.images.append(Image(webp(rgba), "image/webp"))
-    a.textures.append(Texture(source=None, extensions={"EXT_texture_webp": {"source": len(a.images) - 1}}))
-    a.materials[0].base_color_texture = TextureRef(len(a.textures) - 1)
-    a.extensions_used = a.extensions_required = ["EXT_texture_webp"]
-    return a
+from tests.builders import glb_parts, pattern, quantised, webp_asset
 
 
 def test_webp_texture_loads_counts_and_renders(tmp_path):

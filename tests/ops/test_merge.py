@@ -399,8 +399,7 @@ def test_webp_textures_merge_into_the_atlas_with_their_pixels(tmp_path):
     Before, the atlas decoded only the core ``source`` and wrote constants for WebP textures.
     """
     from pipeline.texture.images import decode_rgba
-    from tests.builders import add_texture, pattern, quantised
-    from tests.gltf.test_webp import webp_asset
+    from tests.builders import add_texture, pattern, quantised, webp_asset
 
     tex = quantised(pattern(32, 16, 3))
     png = skinned_strip()
