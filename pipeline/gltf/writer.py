@@ -89,13 +89,17 @@ def to_document(asset: Asset) -> tuple[dict, bytes]:
     return _clean(doc), bytes(w.blob)
 
 
+# image formats only an extension enables: an image of one keeps its extension declared
+IMAGE_EXTENSIONS = {"image/webp": "EXT_texture_webp", "image/ktx2": "KHR_texture_basisu"}
+
+
 def _extension_names(doc: dict) -> set[str]:
     """Names of the extension objects the document holds: the output declares what it uses.
 
     An op that drops the last WebP texture (merging into PNG atlases) must not leave
     ``EXT_texture_webp`` required by a file that no longer has one.
     """
-    names: set[str] = set()
+    names = {IMAGE_EXTENSIONS[im["mimeType"]] for im in doc.get("images", []) if im.get("mimeType") in IMAGE_EXTENSIONS}
     stack: list = [doc]
     while stack:
         obj = stack.pop()

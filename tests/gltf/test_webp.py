@@ -42,3 +42,11 @@ def test_output_declares_only_the_extensions_it_holds():
     prune(a)
     doc, _ = glb_parts(gltf_io.to_glb_bytes(a))
     assert "extensionsUsed" not in doc and "extensionsRequired" not in doc
+
+
+def test_a_webp_image_keeps_its_extension_declared_without_a_texture_using_it():
+    """The output must not hold an image/webp image with EXT_texture_webp undeclared (IMAGE_NON_ENABLED_MIME_TYPE)."""
+    a = webp_asset(quantised(pattern(8, 8, 6)))
+    a.textures[0].extensions = {}
+    doc, _ = glb_parts(gltf_io.to_glb_bytes(a))
+    assert "EXT_texture_webp" in doc["extensionsUsed"]

@@ -18,6 +18,7 @@ from pipeline.gltf.checks.doc import MAX_JSON_DEPTH, Doc
 
 COMPONENT_TYPES = {5120, 5121, 5122, 5123, 5125, 5126}
 ACCESSOR_TYPES = {"SCALAR", "VEC2", "VEC3", "VEC4", "MAT2", "MAT3", "MAT4"}
+VERSION = re.compile(r"^[0-9]+\.[0-9]+$")
 TOP_LEVEL_ARRAYS = (
     "accessors", "animations", "buffers", "bufferViews", "cameras", "images", "materials",
     "meshes", "nodes", "samplers", "scenes", "skins", "textures",
@@ -101,9 +102,14 @@ def check(d: Doc) -> None:
     info = d.doc.get("asset")
     if not isinstance(info, dict) or "version" not in info:
         raise d.err("asset", "UNDEFINED_PROPERTY", "property 'asset.version' must be defined")
-    if not str(info["version"]).startswith("2."):
+    for key in ("version", "minVersion"):
+        if key in info and not (isinstance(info[key], str) and VERSION.match(info[key])):
+            raise d.err(f"asset.{key}", "PATTERN_MISMATCH", f"{_short(info[key])} is not a version like '2.0'")
+    if not info["version"].startswith("2."):
         raise d.err("asset.version", "UNKNOWN_ASSET_MAJOR_VERSION", f"version {info['version']!r} is not glTF 2.x")
-    for key in ("generator", "copyright", "minVersion"):
+    if "minVersion" in info and tuple(map(int, info["minVersion"].split("."))) > tuple(map(int, info["version"].split("."))):
+        raise d.err("asset.minVersion", "ASSET_MIN_VERSION_GREATER_THAN_VERSION", f"minVersion {info['minVersion']} is greater than version {info['version']}")
+    for key in ("generator", "copyright"):
         if key in info:
             check_kind(d, info[key], "str", f"asset.{key}")
     for name in TOP_LEVEL_ARRAYS:
