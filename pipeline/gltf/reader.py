@@ -1,11 +1,11 @@
 """Decode a glTF 2.0 document (JSON dict + GLB binary chunk) into an :class:`Asset`.
 
-Accessors are read with explicit bounds checks, so a truncated or hostile file gives one
-located :class:`~pipeline.errors.InputError` instead of a traceback or a silently wrong
-mesh.  Quantised or normalised attributes and sparse accessors are decoded to float
-arrays; extensions are handled as :mod:`pipeline.gltf.extensions` declares (refused
-codecs are errors naming the place).  Each ``_read_*`` stage reads one top-level array,
-in dependency order (images before textures before materials before meshes).
+The document is first checked by :mod:`pipeline.gltf.checks` (sizes, indices, formats),
+so the reader may trust it; decoded values are checked as they are read.  Quantised or
+normalised attributes and sparse accessors are decoded to float arrays, meshopt buffer
+views and Draco primitives are decompressed, and other extensions are handled as
+:mod:`pipeline.gltf.extensions` declares.  Each ``_read_*`` stage reads one top-level
+array, in dependency order (images before textures before materials before meshes).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from pipeline.gltf.asset import (
 )
 from pipeline.gltf.checks import Doc, check_document, values
 from pipeline.gltf.checks.layout import NUM_COMPONENTS
-from pipeline.gltf.extensions import ext_meshopt_compression
+from pipeline.gltf.extensions import ext_meshopt_compression, khr_draco_mesh_compression
 
 COMPONENT_DTYPES = {
     5120: np.int8,
@@ -63,6 +63,7 @@ class _Reader:
         self.checked = checked
         self._buffers: dict[int, bytes] = {}
         self._decoded: dict[int, bytes] = {}  # buffer view -> decompressed bytes
+        self._draco: dict[int, np.ndarray] = {}  # accessor -> values decoded from a Draco stream
 
     def err(self, place: str, msg: str) -> InputError:
         return InputError(self.path, place, msg)
@@ -100,9 +101,6 @@ class _Reader:
     def view_bytes(self, vi: int, place: str) -> tuple[bytes, int]:
         """Buffer and start offset of buffer view ``vi``; meshopt-compressed views come decoded."""
         v = self.doc["bufferViews"][vi]
-        bad = extensions.refused(v.get("extensions", {}))
-        if bad:
-            raise self.err(f"bufferViews[{vi}]", f"{bad[1]} data; decompress first (gltfpack -noq or gltf-transform copy)")
         packed = ext_meshopt_compression.compression(v)
         if packed is None:
             return self.buffer(v["buffer"]), v.get("byteOffset", 0)
@@ -121,14 +119,35 @@ class _Reader:
         aplace = f"accessors[{ai}]"
         dtype = np.dtype(COMPONENT_DTYPES[a["componentType"]]).newbyteorder("<")
         ncomp, count = NUM_COMPONENTS[a["type"]], a["count"]
-        if a.get("bufferView") is not None:
+        if ai in self._draco:
+            out = self._draco[ai].astype(dtype)
+        elif a.get("bufferView") is not None:
             out = self._strided(a, dtype, ncomp, count, aplace)
         else:
             out = np.zeros((count, ncomp), dtype=dtype)
         if a.get("sparse"):
             self._sparse(a["sparse"], out, dtype, ncomp, aplace + ".sparse")
-        values.raw(self.checked, place, ai, a, out)
+        values.raw(self.checked, place, ai, a, out, bounds=ai not in self._draco)
         return _denormalise(out) if a.get("normalized") else out
+
+    def decode_draco(self, place: str, p: dict) -> None:
+        """Decode a Draco primitive's stream into the accessors it stands for (then read as any)."""
+        ext = p["extensions"][khr_draco_mesh_compression.NAME]
+        eplace = f"{place}.extensions.{khr_draco_mesh_compression.NAME}"
+        buf, off = self.view_bytes(ext["bufferView"], eplace)
+        data = buf[off : off + self.doc["bufferViews"][ext["bufferView"]]["byteLength"]]
+        try:
+            arrays, faces = khr_draco_mesh_compression.decode(data, ext["attributes"])
+        except ValueError as e:
+            raise self.checked.err(eplace, "AVATAR_DRACO_DATA_INVALID", f"the Draco stream does not decode ({e})") from None
+        if p.get("indices") is not None:
+            arrays["indices"] = faces.reshape(-1, 1)
+        for sem, arr in arrays.items():
+            ai = p["indices"] if sem == "indices" else p["attributes"][sem]
+            a = self.doc["accessors"][ai]
+            if arr.shape != (a["count"], NUM_COMPONENTS[a["type"]]):
+                raise self.checked.err(eplace, "AVATAR_DRACO_COUNT_MISMATCH", f"{sem} decodes to {arr.shape[0]} x {arr.shape[1]} but accessors[{ai}] is {a['count']} x {a['type']}")
+            self._draco[ai] = arr
 
     def _strided(self, a: dict, dtype: np.dtype, ncomp: int, count: int, place: str) -> np.ndarray:
         buf, off = self.view_bytes(a["bufferView"], place)
@@ -272,9 +291,8 @@ def _read_attributes(r: _Reader, place: str, p: dict, joint_limit: int | None) -
 
 def _read_primitive(r: _Reader, place: str, p: dict, joint_limit: int | None) -> Primitive:
     """One primitive; strips and fans become triangle lists so kernels see one topology."""
-    bad = extensions.refused(p.get("extensions", {}))
-    if bad:
-        raise r.err(place, f"{bad[1]} primitive is not supported; decompress it first")
+    if khr_draco_mesh_compression.NAME in p.get("extensions", {}):
+        r.decode_draco(place, p)
     attrs = _read_attributes(r, place, p, joint_limit)
     n = len(attrs["POSITION"])
     idx = None
@@ -287,7 +305,8 @@ def _read_primitive(r: _Reader, place: str, p: dict, joint_limit: int | None) ->
         idx = _strip_fan_to_list(idx if idx is not None else np.arange(n, dtype=np.uint32), mode)
         mode = 4
     targets = [{k: r.accessor(ai, f"{place}.targets[{ti}].{k}").astype(np.float32) for k, ai in t.items()} for ti, t in enumerate(p.get("targets") or [])]
-    return Primitive(attrs, idx, mode, p.get("material"), targets, dict(p.get("extras", {})), dict(p.get("extensions", {})))
+    kept = {k: v for k, v in p.get("extensions", {}).items() if k != khr_draco_mesh_compression.NAME}  # written uncompressed
+    return Primitive(attrs, idx, mode, p.get("material"), targets, dict(p.get("extras", {})), kept)
 
 
 def _read_nodes(r: _Reader, asset: Asset) -> None:

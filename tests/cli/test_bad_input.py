@@ -113,13 +113,6 @@ def test_uri_escaping_folder(good_glb, tmp_path, capsys):
     _inspect_fails(p, capsys, "outside", "refused")
 
 
-def test_draco_refused(good_glb, tmp_path, capsys):
-    def f(doc, blob):
-        doc["extensionsUsed"] = ["KHR_draco_mesh_compression"]
-
-    _inspect_fails(_mutate(good_glb, tmp_path, f), capsys, "Draco")
-
-
 def test_missing_file(tmp_path, capsys):
     _inspect_fails(tmp_path / "nope.glb", capsys, "not found")
 

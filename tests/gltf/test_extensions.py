@@ -28,9 +28,10 @@ def test_every_module_registers_one_extension_and_names_are_unique():
 
 def test_lookup_exact_prefix_and_unknown():
     assert extensions.lookup("KHR_materials_clearcoat") is extensions.lookup("KHR_materials_sheen") is not None
-    assert extensions.lookup("KHR_draco_mesh_compression").read == "refused"
+    assert extensions.lookup("KHR_texture_basisu").read == "refused"
     assert extensions.lookup("VENDOR_thing") is None
-    assert extensions.refused(["KHR_texture_transform", "KHR_draco_mesh_compression"]) == ("KHR_draco_mesh_compression", "Draco-compressed")
+    assert extensions.refused(["KHR_texture_transform", "KHR_texture_basisu"]) == ("KHR_texture_basisu", "KTX2/Basis-compressed texture")
+    assert extensions.lookup("KHR_draco_mesh_compression").read == "decoded"
     assert extensions.lookup("EXT_meshopt_compression").read == extensions.lookup("KHR_meshopt_compression").read == "decoded"
     assert extensions.refused(["KHR_texture_transform", "VENDOR_thing"]) is None
 
@@ -80,13 +81,56 @@ def _saved(path, doc, blob):
     return path
 
 
-def test_draco_primitive_is_refused_at_its_place(tmp_path):
-    doc, blob = to_document(skinned_strip())
-    doc["meshes"][0]["primitives"][0]["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": 0}}}
-    p = tmp_path / "d.glb"
-    p.write_bytes(glb_bytes(doc, blob))
-    with pytest.raises(InputError, match=r"meshes\[0\]\.primitives\[0\].*Draco"):
-        gltf_io.load(p)
+def _draco(asset) -> tuple[dict, bytes]:
+    """``asset`` as a GLB document whose first primitive is Draco-compressed (vertex order kept)."""
+    import DracoPy
+
+    doc, blob = to_document(asset)
+    prim = doc["meshes"][0]["primitives"][0]
+    src = asset.meshes[0].primitives[0]
+    at = src.attributes
+    stream = DracoPy.encode(
+        at["POSITION"], src.indices.reshape(-1, 3), quantization_bits=11, preserve_order=True,
+        normals=at["NORMAL"].astype(np.float64), tex_coord=at["TEXCOORD_0"].astype(np.float64),
+        generic_attributes={10: at["JOINTS_0"].astype(np.uint8), 11: at["WEIGHTS_0"].astype(np.float32)},
+    )
+    ids = {a["attribute_type"]: a["unique_id"] for a in DracoPy.decode(stream).attributes}
+    attributes = {"POSITION": ids[0], "NORMAL": ids[1], "TEXCOORD_0": ids[3], "JOINTS_0": 10, "WEIGHTS_0": 11}
+    for sem, ai in [*prim["attributes"].items(), ("indices", prim["indices"])]:
+        if sem in attributes or sem == "indices":
+            doc["accessors"][ai].pop("bufferView")
+            doc["accessors"][ai].pop("byteOffset", None)
+    doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(stream)})
+    blob = blob + stream + b"\0" * (-len(stream) % 4)
+    doc["buffers"][0]["byteLength"] = len(blob)
+    prim["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": len(doc["bufferViews"]) - 1, "attributes": attributes}}
+    doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
+    return doc, blob
+
+
+def test_draco_primitive_decodes_to_the_mesh_and_saves_uncompressed(tmp_path):
+    a = skinned_strip()
+    doc, blob = _draco(a)
+    pos = np.asarray(doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]["min"])
+    b = gltf_io.load(_saved(tmp_path / "d.glb", doc, blob))
+    pa, pb = a.meshes[0].primitives[0], b.meshes[0].primitives[0]
+    np.testing.assert_allclose(pb.attributes["POSITION"], pa.attributes["POSITION"], atol=1e-3)  # 11-bit quantized: min/max no longer exact
+    np.testing.assert_allclose(pb.attributes["TEXCOORD_0"], pa.attributes["TEXCOORD_0"], atol=1e-3)
+    np.testing.assert_array_equal(pb.attributes["JOINTS_0"], pa.attributes["JOINTS_0"])
+    np.testing.assert_allclose(pb.attributes["WEIGHTS_0"], pa.attributes["WEIGHTS_0"], atol=1e-6)
+    np.testing.assert_array_equal(_rotated(pb.triangles()), _rotated(pa.triangles()))
+    assert pb.targets and not pb.extensions and pos.shape == (3,)
+    out, _ = glb_parts(gltf_io.to_glb_bytes(b))
+    assert "KHR_draco_mesh_compression" not in json.dumps(out)
+
+
+def test_corrupt_draco_stream_is_a_located_error(tmp_path):
+    doc, blob = _draco(skinned_strip())
+    view = doc["bufferViews"][-1]
+    bad = bytearray(blob)
+    bad[view["byteOffset"] + 8 : view["byteOffset"] + view["byteLength"]] = b"\x5a" * (view["byteLength"] - 8)
+    with pytest.raises(InputError, match=r"meshes\[0\]\.primitives\[0\]\.extensions.*AVATAR_DRACO"):
+        gltf_io.load(_saved(tmp_path / "bad.glb", doc, bytes(bad)))
 
 
 def test_khr_materials_texture_infos_are_carried_and_remapped_by_prune(tmp_path):

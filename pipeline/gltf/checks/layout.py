@@ -12,7 +12,7 @@ import re
 
 from pipeline.gltf.checks.doc import Doc
 from pipeline.gltf.checks.schema import check_kind, index
-from pipeline.gltf.extensions import ext_meshopt_compression
+from pipeline.gltf.extensions import ext_meshopt_compression, khr_draco_mesh_compression
 
 F, B, UB, S, US, UI = 5126, 5120, 5121, 5122, 5123, 5125
 COMPONENT_SIZE = {B: 1, UB: 1, S: 2, US: 2, UI: 4, F: 4}
@@ -76,8 +76,9 @@ def check(d: Doc) -> None:
         if v.get("byteStride", 0) > v["byteLength"]:
             raise d.err(f"bufferViews[{i}].byteStride", "BUFFER_VIEW_TOO_BIG_BYTE_STRIDE", f"byteStride {v['byteStride']} is greater than byteLength {v['byteLength']}")
     backed = [a["count"] for a in d.array("accessors") if "bufferView" in a]
+    draco = _draco_accessors(d)
     for i, a in enumerate(d.array("accessors")):
-        _accessor(d, i, a, max(backed, default=0))
+        _accessor(d, i, a, None if i in draco else max(backed, default=0))
     quantized = "KHR_mesh_quantization" in d.doc.get("extensionsUsed", [])
     vertex_views: dict[int, set[int]] = {}
     for mi, m in enumerate(d.array("meshes")):
@@ -142,8 +143,33 @@ def _fallback(b: dict) -> bool:
     return isinstance(ext, dict) and bool(ext.get("fallback"))
 
 
-def _accessor(d: Doc, i: int, a: dict, longest_backed: int) -> None:
-    """Declared sizes fit the bytes that exist (no allocation may depend on a lie)."""
+def _draco_accessors(d: Doc) -> set[int]:
+    """Accessors a Draco stream fills (no bufferView; their length is checked against the decoded stream)."""
+    out = set()
+    for mi, m in enumerate(d.array("meshes")):
+        for pi, p in enumerate(m["primitives"]):
+            ext = p.get("extensions", {}).get(khr_draco_mesh_compression.NAME) if isinstance(p, dict) else None
+            if ext is None:
+                continue
+            place = f"meshes[{mi}].primitives[{pi}].extensions.{khr_draco_mesh_compression.NAME}"
+            check_kind(d, ext, "dict", place)
+            for key in ("bufferView", "attributes"):
+                if key not in ext:
+                    raise d.err(place, "UNDEFINED_PROPERTY", f"property {key!r} must be defined")
+            index(d, ext["bufferView"], "bufferViews", place + ".bufferView")
+            check_kind(d, ext["attributes"], "dict", place + ".attributes")
+            for sem, uid in ext["attributes"].items():
+                check_kind(d, uid, "uint", f"{place}.attributes.{sem}")
+                if sem not in (p.get("attributes") or {}):
+                    raise d.err(f"{place}.attributes.{sem}", "AVATAR_DRACO_INVALID", f"the primitive has no {sem} attribute")
+                out.add(p["attributes"][sem])
+            if p.get("indices") is not None:
+                out.add(p["indices"])
+    return out
+
+
+def _accessor(d: Doc, i: int, a: dict, longest_backed: int | None) -> None:
+    """Declared sizes fit the bytes that exist (no allocation may depend on a lie); Draco accessors pass ``None``."""
     place = f"accessors[{i}]"
     ctype, kind, count = a["componentType"], a["type"], a["count"]
     size, ncomp = COMPONENT_SIZE[ctype], NUM_COMPONENTS[kind]
@@ -159,7 +185,7 @@ def _accessor(d: Doc, i: int, a: dict, longest_backed: int) -> None:
     else:
         if "byteOffset" in a:
             raise d.err(f"{place}.byteOffset", "UNSATISFIED_DEPENDENCY", "byteOffset needs a bufferView")
-        if count > max(longest_backed, a.get("sparse", {}).get("count", 0) if isinstance(a.get("sparse"), dict) else 0):
+        if longest_backed is not None and count > max(longest_backed, a.get("sparse", {}).get("count", 0) if isinstance(a.get("sparse"), dict) else 0):
             raise d.err(f"{place}.count", "AVATAR_ACCESSOR_COUNT_UNBACKED", f"count {count} with no bufferView is longer than any accessor with data ({longest_backed})")
     if "sparse" in a:
         _sparse(d, place + ".sparse", a["sparse"], count, size, size * ncomp)

@@ -231,7 +231,7 @@ def _extensions(d: Doc) -> None:
             raise d.err(key, "DUPLICATE_ELEMENTS", "an extension is listed twice")
     bad = extensions.refused(used + required)
     if bad:
-        raise d.err("extensionsUsed", "AVATAR_UNSUPPORTED_EXTENSION", f"{bad[1]} glTF ({bad[0]}) is not supported; decompress it first (e.g. `gltf-transform copy` or `gltfpack -noq`)")
+        raise d.err("extensionsUsed", "AVATAR_UNSUPPORTED_EXTENSION", f"{bad[1]} ({bad[0]}) is not supported; re-encode the file without it first (e.g. `gltf-transform png in.glb out.glb` for textures)")
     for name in set(used) & MUST_BE_REQUIRED - set(required):
         raise d.err("extensionsRequired", "NON_REQUIRED_EXTENSION", f"extension {name!r} cannot be optional")
     for name in required:
@@ -272,7 +272,7 @@ def _extension_objects(d: Doc, obj: dict, place: str, used: set) -> None:
         where = f"{place}.extensions.{name}".lstrip(".")
         if name not in used:
             bad = extensions.refused([name])
-            what = f"; it marks {bad[1]} data, which the tool cannot read: decompress first (gltfpack -noq or gltf-transform copy)" if bad else ""
+            what = f"; it marks {bad[1]} data, which the tool cannot read" if bad else ""
             raise d.err(where, "UNDECLARED_EXTENSION", f"extension {name!r} is not declared in extensionsUsed{what}")
         allowed = EXTENSION_PLACES.get(name)
         if allowed is None:

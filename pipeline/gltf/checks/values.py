@@ -24,12 +24,16 @@ def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask.reshape(len(mask), -1).any(axis=1))[0])
 
 
-def raw(d: Doc, place: str, ai: int, a: dict, out: np.ndarray) -> None:
-    """Stored values of accessor ``ai`` (used at ``place``) before normalisation: finite, min/max exact."""
+def raw(d: Doc, place: str, ai: int, a: dict, out: np.ndarray, bounds: bool = True) -> None:
+    """Stored values of accessor ``ai`` (used at ``place``) before normalisation: finite, min/max exact.
+
+    ``bounds=False`` for values decoded from a lossy codec (Draco quantizes), whose declared
+    min/max describe the data before compression; the validator cannot check those either.
+    """
     if out.dtype.kind == "f" and not np.isfinite(out).all():
         i = _first(~np.isfinite(out))
         raise d.err(place, "ACCESSOR_INVALID_FLOAT", f"accessors[{ai}] element {i} is NaN or infinite ({out[i].tolist()})")
-    if not len(out):
+    if not len(out) or not bounds:
         return
     for key, actual in (("min", out.min(axis=0)), ("max", out.max(axis=0))):
         if key in a:

@@ -25,6 +25,7 @@ EXTENSION_MODULES = [
     "khr_texture_transform",
     "khr_materials",
     "ext_texture_webp",
+    "khr_texture_basisu",
 ]
 
 
