@@ -438,3 +438,32 @@ def webp_asset(rgba: np.ndarray, unused_first: bool = False):
     a.materials[0].base_color_texture = TextureRef(len(a.textures) - 1)
     a.extensions_used = a.extensions_required = ["EXT_texture_webp"]
     return a
+
+
+def draco_parts(asset) -> tuple[dict, bytes]:
+    """``asset`` as a GLB document whose first primitive is Draco-compressed (vertex order kept)."""
+    import DracoPy
+
+    from pipeline.gltf.writer import to_document
+
+    doc, blob = to_document(asset)
+    prim = doc["meshes"][0]["primitives"][0]
+    src = asset.meshes[0].primitives[0]
+    at = src.attributes
+    stream = DracoPy.encode(
+        at["POSITION"], src.indices.reshape(-1, 3), quantization_bits=11, preserve_order=True,
+        normals=at["NORMAL"].astype(np.float64), tex_coord=at["TEXCOORD_0"].astype(np.float64),
+        generic_attributes={10: at["JOINTS_0"].astype(np.uint8), 11: at["WEIGHTS_0"].astype(np.float32)},
+    )
+    ids = {a["attribute_type"]: a["unique_id"] for a in DracoPy.decode(stream).attributes}
+    attributes = {"POSITION": ids[0], "NORMAL": ids[1], "TEXCOORD_0": ids[3], "JOINTS_0": 10, "WEIGHTS_0": 11}
+    for sem, ai in [*prim["attributes"].items(), ("indices", prim["indices"])]:
+        if sem in attributes or sem == "indices":
+            doc["accessors"][ai].pop("bufferView")
+            doc["accessors"][ai].pop("byteOffset", None)
+    doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(stream)})
+    blob = blob + stream + b"\0" * (-len(stream) % 4)
+    doc["buffers"][0]["byteLength"] = len(blob)
+    prim["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": len(doc["bufferViews"]) - 1, "attributes": attributes}}
+    doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
+    return doc, blob

@@ -19,7 +19,18 @@ import numpy as np
 
 from pipeline.gltf.asset import Animation, AnimationChannel, AnimationSampler, Asset, Material, Mesh, Node, Primitive, TextureRef
 from pipeline.gltf.io import to_glb_bytes
-from tests.builders import add_texture, glb_bytes, glb_parts, grid, meshopt_parts, pattern, skinned_strip, tube_asset, webp_asset
+from tests.builders import (
+    add_texture,
+    draco_parts,
+    glb_bytes,
+    glb_parts,
+    grid,
+    meshopt_parts,
+    pattern,
+    skinned_strip,
+    tube_asset,
+    webp_asset,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 MAKEHUMAN = REPO.parent / "shared" / "assets" / "makehuman_female" / "mh_female_ponytail.glb"
@@ -226,6 +237,7 @@ def small_seeds() -> tuple[Seed, ...]:
             ("sparse_morph", sparse_glb()),
             ("meshopt", glb_bytes(*meshopt_parts(skinned_strip()))),
             ("webp", to_glb_bytes(webp_asset(pattern(8, 4, 1)))),
+            ("draco", glb_bytes(*draco_parts(skinned_strip()))),
         )
     )
 

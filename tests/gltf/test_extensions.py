@@ -14,7 +14,7 @@ from pipeline.gltf.extensions import khr_materials, khr_texture_transform
 from pipeline.gltf.writer import to_document
 from pipeline.mesh.prune import prune
 from pipeline.texture.images import encode_png
-from tests.builders import box_asset, glb_bytes, glb_parts, meshopt_parts, skinned_strip
+from tests.builders import box_asset, draco_parts, glb_bytes, glb_parts, meshopt_parts, skinned_strip
 
 
 def test_every_module_registers_one_extension_and_names_are_unique():
@@ -81,36 +81,9 @@ def _saved(path, doc, blob):
     return path
 
 
-def _draco(asset) -> tuple[dict, bytes]:
-    """``asset`` as a GLB document whose first primitive is Draco-compressed (vertex order kept)."""
-    import DracoPy
-
-    doc, blob = to_document(asset)
-    prim = doc["meshes"][0]["primitives"][0]
-    src = asset.meshes[0].primitives[0]
-    at = src.attributes
-    stream = DracoPy.encode(
-        at["POSITION"], src.indices.reshape(-1, 3), quantization_bits=11, preserve_order=True,
-        normals=at["NORMAL"].astype(np.float64), tex_coord=at["TEXCOORD_0"].astype(np.float64),
-        generic_attributes={10: at["JOINTS_0"].astype(np.uint8), 11: at["WEIGHTS_0"].astype(np.float32)},
-    )
-    ids = {a["attribute_type"]: a["unique_id"] for a in DracoPy.decode(stream).attributes}
-    attributes = {"POSITION": ids[0], "NORMAL": ids[1], "TEXCOORD_0": ids[3], "JOINTS_0": 10, "WEIGHTS_0": 11}
-    for sem, ai in [*prim["attributes"].items(), ("indices", prim["indices"])]:
-        if sem in attributes or sem == "indices":
-            doc["accessors"][ai].pop("bufferView")
-            doc["accessors"][ai].pop("byteOffset", None)
-    doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(stream)})
-    blob = blob + stream + b"\0" * (-len(stream) % 4)
-    doc["buffers"][0]["byteLength"] = len(blob)
-    prim["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": len(doc["bufferViews"]) - 1, "attributes": attributes}}
-    doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
-    return doc, blob
-
-
 def test_draco_primitive_decodes_to_the_mesh_and_saves_uncompressed(tmp_path):
     a = skinned_strip()
-    doc, blob = _draco(a)
+    doc, blob = draco_parts(a)
     pos = np.asarray(doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]["min"])
     b = gltf_io.load(_saved(tmp_path / "d.glb", doc, blob))
     pa, pb = a.meshes[0].primitives[0], b.meshes[0].primitives[0]
@@ -125,7 +98,7 @@ def test_draco_primitive_decodes_to_the_mesh_and_saves_uncompressed(tmp_path):
 
 
 def test_corrupt_draco_stream_is_a_located_error(tmp_path):
-    doc, blob = _draco(skinned_strip())
+    doc, blob = draco_parts(skinned_strip())
     view = doc["bufferViews"][-1]
     bad = bytearray(blob)
     bad[view["byteOffset"] + 8 : view["byteOffset"] + view["byteLength"]] = b"\x5a" * (view["byteLength"] - 8)
