@@ -312,6 +312,7 @@ CASES: dict[str, tuple[Callable[[], bytes], str | None]] = {
     "extension_quantization_not_required.glb": (_edit("strips_fans", _set("extensionsUsed", ["KHR_mesh_quantization"])), "NON_REQUIRED_EXTENSION"),
     "animation_output_bytestride.glb": (_edit("animated", _anim_output_stride), "ANIMATION_SAMPLER_ACCESSOR_WITH_BYTESTRIDE"),
     "node_matrix_shear.glb": (_edit("strips_fans", _set("nodes.0.matrix", [1, 0, 0, 0, 0.5, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1])), "NODE_MATRIX_NON_TRS"),
+    "bufferview_target_override.glb": (_edit("skinned_morph", _set("bufferViews.3.target", 34963)), "BUFFER_VIEW_TARGET_OVERRIDE"),
     "asset_version_pattern.glb": (_edit("skinned_morph", _set("asset.version", "2.i")), "PATTERN_MISMATCH"),
     "morph_target_empty.glb": (_edit("skinned_morph", _set("meshes.0.primitives.0.targets.0", {})), "EMPTY_ENTITY"),
     "attribute_unaligned.glb": (_edit("quantised", _set("accessors.3.componentType", 5120)), "MESH_PRIMITIVE_ACCESSOR_UNALIGNED"),

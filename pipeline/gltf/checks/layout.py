@@ -97,6 +97,7 @@ def check(d: Doc) -> None:
                 raise d.err(f"skins[{i}].inverseBindMatrices", "INVALID_IBM_ACCESSOR_COUNT", f"{a['count']} matrices for {len(s['joints'])} joints")
     for i, im in enumerate(d.array("images")):
         _image(d, i, im)
+    _usages(d)
 
 
 def _buffer(d: Doc, i: int, b: dict) -> None:
@@ -318,6 +319,50 @@ def _semantic_sets(d: Doc, place: str, attrs: dict) -> None:
             raise d.err(f"{place}.attributes", "MESH_PRIMITIVE_INDEXED_SEMANTIC_CONTINUITY", f"{base}_n must start at 0 and be continuous (found {sorted(ns)})")
     if len(sets.get("JOINTS", [])) != len(sets.get("WEIGHTS", [])):
         raise d.err(f"{place}.attributes", "MESH_PRIMITIVE_JOINTS_WEIGHTS_MISMATCH", f"{len(sets.get('JOINTS', []))} JOINTS sets but {len(sets.get('WEIGHTS', []))} WEIGHTS sets")
+
+
+def _usages(d: Doc) -> None:
+    """One use per accessor and per buffer view (the validator's usage override rules).
+
+    A view declared or used as an index buffer cannot also feed vertices, inverse bind
+    matrices, animation or images, and an accessor cannot be both indices and a vertex
+    attribute: a renderer uploads each view to one kind of GPU buffer.
+    """
+    views: dict[int, str] = {i: {34962: "VertexBuffer", 34963: "IndexBuffer"}[v["target"]] for i, v in enumerate(d.array("bufferViews")) if "target" in v}
+    accessors: dict[int, str] = {}
+
+    def use_accessor(ai, usage: str, view_usage: str, place: str) -> None:
+        if accessors.setdefault(ai, usage) != usage:
+            raise d.err(place, "ACCESSOR_USAGE_OVERRIDE", f"accessors[{ai}] is used as {accessors[ai]} and as {usage}")
+        vi = d.array("accessors")[ai].get("bufferView")
+        if vi is not None:
+            use_view(vi, view_usage, place)
+
+    def use_view(vi, usage: str, place: str) -> None:
+        if views.setdefault(vi, usage) != usage:
+            raise d.err(place, "BUFFER_VIEW_TARGET_OVERRIDE", f"bufferViews[{vi}] is used as {views[vi]} and as {usage}")
+
+    for mi, m in enumerate(d.array("meshes")):
+        for pi, p in enumerate(m["primitives"]):
+            place = f"meshes[{mi}].primitives[{pi}]"
+            for sem, ai in [*p["attributes"].items(), *(kv for t in p.get("targets") or [] for kv in t.items())]:
+                use_accessor(ai, "VertexAttribute", "VertexBuffer", f"{place}.attributes.{sem}")
+            if p.get("indices") is not None:
+                use_accessor(p["indices"], "PrimitiveIndices", "IndexBuffer", place + ".indices")
+    for i, s in enumerate(d.array("skins")):
+        if s.get("inverseBindMatrices") is not None:
+            use_accessor(s["inverseBindMatrices"], "IBM", "IBM", f"skins[{i}].inverseBindMatrices")
+    for i, a in enumerate(d.array("animations")):
+        for k, s in enumerate(a["samplers"]):
+            use_accessor(s["input"], "AnimationInput", "Other", f"animations[{i}].samplers[{k}].input")
+            use_accessor(s["output"], "AnimationOutput", "Other", f"animations[{i}].samplers[{k}].output")
+    for i, im in enumerate(d.array("images")):
+        if im.get("bufferView") is not None:
+            use_view(im["bufferView"], "Image", f"images[{i}]")
+    for i, a in enumerate(d.array("accessors")):
+        for part in ("indices", "values"):
+            if isinstance(a.get("sparse"), dict):
+                use_view(a["sparse"][part]["bufferView"], "Other", f"accessors[{i}].sparse.{part}")
 
 
 def _image(d: Doc, i: int, im: dict) -> None:
