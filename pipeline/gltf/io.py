@@ -44,7 +44,7 @@ def load(path) -> Asset:
     if data[:4] == GLB_MAGIC or path.suffix.lower() == ".glb":
         doc, bin_chunk = _split_glb(path, data)
     else:
-        doc, bin_chunk = parse_json(path, data, "JSON"), None
+        doc, bin_chunk = parse_json(path, data, "JSON", allow_bom=True), None
     try:
         return build_asset(path, doc, bin_chunk)
     except InputError:
@@ -53,10 +53,13 @@ def load(path) -> Asset:
         raise InputError(path, "document", f"malformed glTF ({type(e).__name__}: {e})") from None
 
 
-def parse_json(path: Path, data: bytes, place: str) -> dict:
-    """Strict JSON (RFC 8259): no ``NaN``/``Infinity`` tokens, no numbers that overflow to infinity."""
+def parse_json(path: Path, data: bytes, place: str, *, allow_bom: bool = False) -> dict:
+    """Strict JSON (RFC 8259): no ``NaN``/``Infinity`` tokens, no numbers that overflow to infinity.
+
+    ``allow_bom`` keeps accepting a UTF-8 byte-order mark on ``.gltf`` files, as before.
+    """
     try:
-        doc = json.loads(data.decode("utf-8-sig" if place == "JSON" else "utf-8"), parse_constant=_reject_constant, parse_float=_finite_float)
+        doc = json.loads(data.decode("utf-8-sig" if allow_bom else "utf-8"), parse_constant=_reject_constant, parse_float=_finite_float)
     except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as e:
         raise InputError(path, place, f"INVALID_JSON: {e}") from None
     except RecursionError:

@@ -35,8 +35,9 @@ def raw(d: Doc, place: str, ai: int, a: dict, out: np.ndarray, bounds: bool = Tr
         raise d.err(place, "ACCESSOR_INVALID_FLOAT", f"accessors[{ai}] element {i} is NaN or infinite ({out[i].tolist()})")
     if not len(out) or not bounds:
         return
-    for key, actual in (("min", out.min(axis=0)), ("max", out.max(axis=0))):
-        if key in a:
+    for key, reduce in (("min", np.min), ("max", np.max)):
+        if key in a:  # reduced only where declared: most accessors declare no bounds
+            actual = reduce(out, axis=0)
             bad = np.flatnonzero(np.asarray(a[key], dtype=np.float64) != actual.astype(np.float64))
             if len(bad):
                 c = int(bad[0])
