@@ -151,7 +151,7 @@ def merged_part_triangles(asset: Asset, selectors: list[str], exclude: list[str]
     """Triangles of selected *source* parts living inside merged primitives.
 
     ``merge`` records what it merged in ``primitive.extras["merged_from"]``
-    (``[{"name", "node_path", "first_triangle", "triangles"}]``), so part budgets
+    (``[{"name", "node_path", "role", "first_triangle", "triangles"}]``), so part budgets
     such as the head region still measure after draw calls were merged.
     """
     skip_keys = {sm.key for sm in skip}
@@ -160,8 +160,8 @@ def merged_part_triangles(asset: Asset, selectors: list[str], exclude: list[str]
         if sm.key in skip_keys:
             continue
         for src in asset.primitive(sm).extras.get("merged_from", []) or []:
-            names = [str(src.get("name", "")), str(src.get("node_path", ""))]
-            if any(names_match(names, s) for s in selectors) and not any(names_match(names, s) for s in exclude):
+            names, role = [str(src.get("name", "")), str(src.get("node_path", ""))], src.get("role")
+            if any(names_match(names, s, role) for s in selectors) and not any(names_match(names, s, role) for s in exclude):
                 total += int(src.get("triangles", 0))
     return total
 

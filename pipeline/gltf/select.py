@@ -6,7 +6,10 @@ node path, e.g. ``Armature/Body``):
 * a glob: ``"Eyelash*"``, ``"*/Hair*"``; primitives of multi-primitive meshes are
   named ``Mesh#k`` so ``"Body#1"`` picks one primitive;
 * ``"re:<regex>"``: a Python regular expression, searched (not anchored);
-* ``"material:<glob>"``: by material name.
+* ``"material:<glob>"``: by material name;
+* ``"role:<role>"``: by part role (:mod:`pipeline.gltf.roles`: eyelashes, eyebrows, eyes,
+  teeth, tongue, hair, head, body, clothing, accessory), so one recipe fits avatars
+  from any exporter.
 
 A selection that matches nothing is an error listing the closest names, because a
 silently empty step is the most common recipe bug (a renamed sub-mesh).
@@ -20,6 +23,7 @@ from fnmatch import fnmatchcase
 
 from pipeline.errors import InputError
 from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.gltf.roles import ROLES, is_merged, roles
 
 
 def _candidates(asset: Asset, sm: SubMesh) -> list[str]:
@@ -33,17 +37,21 @@ def _candidates(asset: Asset, sm: SubMesh) -> list[str]:
     return out
 
 
-def names_match(names: list[str], selector: str) -> bool:
-    """Whether a glob or ``re:`` selector matches any of ``names`` (``material:`` never does)."""
+def names_match(names: list[str], selector: str, role: str | None = None) -> bool:
+    """Whether a selector matches any of ``names`` or, for ``role:``, ``role`` (``material:`` never does)."""
     if selector.startswith("re:"):
         pat = re.compile(selector[3:])
         return any(pat.search(c) for c in names)
+    if selector.startswith("role:"):
+        return role == selector[5:]
     if selector.startswith("material:"):
         return False
     return any(fnmatchcase(c, selector) for c in names)
 
 
-def _matches(asset: Asset, sm: SubMesh, selector: str) -> bool:
+def _matches(asset: Asset, sm: SubMesh, selector: str, role_map) -> bool:
+    if selector.startswith("role:"):  # a merged draw's parts are counted from merged_from
+        return not is_merged(asset, sm) and role_map()[sm.key].role == selector[5:]
     if selector.startswith("material:"):
         prim = asset.primitive(sm)
         mat = asset.material_of(prim)
@@ -60,6 +68,10 @@ def validate_selector(selector: str) -> str | None:
             re.compile(selector[3:])
         except re.error as e:
             return f"invalid regular expression {selector[3:]!r}: {e}"
+    if selector.startswith("role:") and selector[5:] not in ROLES:
+        close = difflib.get_close_matches(selector[5:], ROLES, n=1)
+        hint = f" (did you mean role:{close[0]}?)" if close else ""
+        return f"unknown role {selector[5:]!r}; roles: {', '.join(ROLES)}{hint}"
     return None
 
 
@@ -87,15 +99,27 @@ def select(
         if msg:
             raise InputError(source, place, msg)
     subs = asset.submeshes()
-    chosen = [sm for sm in subs if any(_matches(asset, sm, s) for s in selectors)]
-    chosen = [sm for sm in chosen if not any(_matches(asset, sm, s) for s in exclude)]
+    found: list = []
+
+    def role_map():  # classified once per call, and only when a role: selector asks
+        if not found:
+            found.append(roles(asset))
+        return found[0]
+
+    chosen = [sm for sm in subs if any(_matches(asset, sm, s, role_map) for s in selectors)]
+    chosen = [sm for sm in chosen if not any(_matches(asset, sm, s, role_map) for s in exclude)]
     if not chosen and not allow_empty:
-        names = sorted({sm.name for sm in subs})
-        probe = " ".join(s.removeprefix("re:").removeprefix("material:").strip("*") for s in selectors)
-        close = difflib.get_close_matches(probe, names, n=5, cutoff=0.0) if names else []
-        raise InputError(
-            source,
-            place,
-            f"{selectors!r} matches no sub-mesh; closest names: {', '.join(close) or '(asset has no meshes)'} (set allow_empty = true to allow this)",
-        )
+        raise InputError(source, place, _no_match(asset, subs, selectors, role_map))
     return chosen
+
+
+def _no_match(asset: Asset, subs: list[SubMesh], selectors: list[str], role_map) -> str:
+    """Why nothing matched: the closest names, and the roles present when a role was asked for."""
+    names = sorted({sm.name for sm in subs})
+    probe = " ".join(s.removeprefix("re:").removeprefix("material:").removeprefix("role:").strip("*") for s in selectors)
+    close = difflib.get_close_matches(probe, names, n=5, cutoff=0.0) if names else []
+    msg = f"{selectors!r} matches no sub-mesh; closest names: {', '.join(close) or '(asset has no meshes)'}"
+    if subs and any(s.startswith("role:") for s in selectors):
+        present = sorted({r.role for r in role_map().values()})
+        msg += f"; roles present: {', '.join(present)} (see inspect --roles)"
+    return msg + " (set allow_empty = true to allow this)"

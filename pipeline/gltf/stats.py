@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.gltf.extensions import ext_texture_webp
+from pipeline.gltf.roles import roles
 
 
 def _prim_influences(prim) -> int:
@@ -116,12 +117,21 @@ def totals(asset: Asset, subs: list[SubMesh] | None = None) -> dict:
     }
 
 
-def measure(asset: Asset, file: str | None = None) -> dict:
-    """The ``inspect --json`` document: per sub-mesh rows and totals."""
+def measure(asset: Asset, file: str | None = None, with_roles: bool = False) -> dict:
+    """The ``inspect --json`` document: per sub-mesh rows and totals.
+
+    ``with_roles`` adds ``"role"`` and ``"role_by"`` (what gave the role away) to each row;
+    off by default because classifying unnamed parts reads their geometry.
+    """
     subs = asset.submeshes()
+    rows = [mesh_row(asset, sm) for sm in subs]
+    if with_roles:
+        found = roles(asset)
+        for row, sm in zip(rows, subs):
+            row.update(role=found[sm.key].role, role_by=found[sm.key].by)
     out = {
         "file": file if file is not None else (asset.source_path or ""),
-        "meshes": [mesh_row(asset, sm) for sm in subs],
+        "meshes": rows,
         "totals": totals(asset, subs),
     }
     if asset.warnings:

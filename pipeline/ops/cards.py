@@ -28,6 +28,7 @@ from pipeline.files import safe_stem
 from pipeline.gltf.asset import Asset, Material, Primitive, Sampler, SubMesh, Texture, TextureRef
 from pipeline.gltf.asset import Image as AssetImage
 from pipeline.gltf.extensions import ext_texture_webp
+from pipeline.gltf.roles import ROLES
 from pipeline.mesh import cardfit
 from pipeline.mesh.prune import prune
 from pipeline.ops.base import OpContext, OpError, StepOptions
@@ -190,6 +191,15 @@ def _bake_source(asset: Asset, prim: Primitive, P: np.ndarray, tris: np.ndarray)
     )
 
 
+def _card_extras(prim: Primitive, kind: str) -> dict:
+    """The source's extras, with its role kept as ``extras.role``: cards look nothing like the
+    lashes or teeth they replace, so a later ``role:`` selector could not tell from geometry."""
+    extras = dict(prim.extras)
+    if kind in ROLES:
+        extras["role"] = kind
+    return extras
+
+
 def _fit(kind: str, P, tris, cols, rows, groups, options: Options, eyes, frame, lower_w) -> list[cardfit.Card]:
     if kind == "eyelashes" and groups in ("lids", "eyes"):
         hint = P[np.unique(tris)].mean(axis=0) - eyes.mean(axis=0)
@@ -306,7 +316,7 @@ def card_submesh(asset: Asset, sm: SubMesh, options: Options, world: np.ndarray 
         indices=mesh["triangles"].reshape(-1).astype(np.uint32),
         material=len(asset.materials) - 1,
         targets=targets,
-        extras=dict(prim.extras),
+        extras=_card_extras(prim, options.kind),
     )
     mi = _own_mesh(asset, sm)
     asset.meshes[mi].primitives[sm.primitive] = new

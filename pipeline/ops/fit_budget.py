@@ -30,6 +30,7 @@ from pydantic import Field, model_validator
 
 from pipeline.budget.check import PRESETS
 from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.gltf.roles import roles
 from pipeline.gltf.select import names_match
 from pipeline.gltf.stats import totals
 from pipeline.mesh.decimation import DecimationError, decimate_primitive
@@ -51,7 +52,7 @@ class Options(StepOptions):
     margin: float = Field(0.01, ge=0, lt=0.5, description="Aim this fraction under the budget, for simplifier overshoot. Default 0.01.")
     importance: dict[str, float] = Field(
         default_factory=dict,
-        description="Selector (glob or `re:`, on mesh name or node path) -> importance weight; the first matching entry wins. Default 1 for unmatched parts.",
+        description="Selector (glob or `re:` on mesh name or node path, or `role:`) -> importance weight; the first matching entry wins. Default 1 for unmatched parts.",
     )
     default_importance: float = Field(1.0, gt=0, description="Importance of parts no `importance` entry matches. Default 1.")
     views: list[str] = Field(default_factory=lambda: ["face", "upper_body", "full"], description="Views whose visible pixels weight the allocation.")
@@ -102,15 +103,15 @@ def allocate(n: np.ndarray, salience: np.ndarray, available: float, min_ratio: f
     return np.clip(lo * s, min_ratio, 1.0)
 
 
-def _importance(sm: SubMesh, options: Options) -> float:
+def _importance(sm: SubMesh, options: Options, role: str) -> float:
     for pattern, w in options.importance.items():
-        if names_match([sm.name, sm.node_path], pattern):
+        if names_match([sm.name, sm.node_path], pattern, role):
             return float(w)
     return options.default_importance
 
 
-def _is_guarded(sm: SubMesh, options: Options) -> bool:
-    return any(names_match([sm.name, sm.node_path], p) for p in options.guarded)
+def _is_guarded(sm: SubMesh, options: Options, role: str) -> bool:
+    return any(names_match([sm.name, sm.node_path], p, role) for p in options.guarded)
 
 
 def _reduce_guarded(asset: Asset, sm: SubMesh, target: int, options: Options, ctx: OpContext) -> tuple[int, dict]:
@@ -165,7 +166,8 @@ def _salience(asset: Asset, parts: list[SubMesh], instances: dict, cov_px: dict[
     the allocation still orders them by importance.
     """
     n = np.array([asset.primitive(sm).triangle_count * instances[(sm.mesh, sm.primitive)] for sm in parts], dtype=np.float64)
-    imp = np.array([_importance(sm, options) for sm in parts])
+    role = roles(asset)
+    imp = np.array([_importance(sm, options, role[sm.key].role) for sm in parts])
     px = np.array([cov_px[sm.name] for sm in parts], dtype=np.float64)
     density = (px + 1.0) / n
     sal = imp * density ** options.exponent
@@ -310,7 +312,8 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     ctx.report_progress(0.05, "coverage")
     cov_px = _coverage_pixels(asset, parts, options)
     n, imp, px, sal = _salience(asset, parts, instances, cov_px, options)
-    guarded = np.array([_is_guarded(sm, options) for sm in parts])
+    role = roles(asset)
+    guarded = np.array([_is_guarded(sm, options, role[sm.key].role) for sm in parts])
 
     ratios = allocate(n, sal, goal - fixed, options.min_ratio)
     prog = _Progress(n.copy())

@@ -54,8 +54,10 @@ from pipeline.gltf.asset import (
     TextureRef,
 )
 from pipeline.gltf.extensions import khr_texture_transform as tt
+from pipeline.gltf.roles import roles
 from pipeline.gltf.stats import totals
 from pipeline.mesh.prune import prune
+from pipeline.mesh.tangents import vertex_tangents
 from pipeline.ops.base import OpContext, OpError, StepOptions
 from pipeline.texture import atlas as atl
 from pipeline.texture.images import encode_png
@@ -138,6 +140,7 @@ class Part:
     attrs: dict[str, np.ndarray] = field(default_factory=dict)
     targets: list[dict[str, np.ndarray]] = field(default_factory=list)
     triangles: np.ndarray | None = None
+    role: str | None = None  # its part role, kept in ``merged_from`` so role: budgets still measure
 
 
 @dataclass
@@ -213,30 +216,6 @@ def _vertex_normals(pos: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return np.where(ln > 0, n / np.where(ln > 0, ln, 1), [0.0, 0.0, 1.0]).astype(np.float32)
 
 
-def _tangents(pos: np.ndarray, nrm: np.ndarray, uv: np.ndarray, tris: np.ndarray) -> np.ndarray:
-    """Per-vertex tangents from the part's own UVs, so its normal map keeps its frame after remapping."""
-    p = pos.astype(np.float64)
-    t = uv.astype(np.float64)
-    e1, e2 = p[tris[:, 1]] - p[tris[:, 0]], p[tris[:, 2]] - p[tris[:, 0]]
-    d1, d2 = t[tris[:, 1]] - t[tris[:, 0]], t[tris[:, 2]] - t[tris[:, 0]]
-    r = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
-    r = np.where(np.abs(r) > 1e-20, 1.0 / np.where(np.abs(r) > 1e-20, r, 1), 0.0)[:, None]
-    sdir = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * r
-    tdir = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * r
-    tan = np.zeros_like(p)
-    bit = np.zeros_like(p)
-    for k in range(3):
-        np.add.at(tan, tris[:, k], sdir)
-        np.add.at(bit, tris[:, k], tdir)
-    n = nrm.astype(np.float64)
-    tan = tan - n * (n * tan).sum(1, keepdims=True)
-    ln = np.linalg.norm(tan, axis=1, keepdims=True)
-    fallback = np.cross(n, [[0.0, 1.0, 0.0]])
-    tan = np.where(ln > 1e-12, tan / np.where(ln > 1e-12, ln, 1), fallback)
-    w = np.where((np.cross(n, tan) * bit).sum(1) < 0, -1.0, 1.0)
-    return np.concatenate([tan, w[:, None]], axis=1).astype(np.float32)
-
-
 # ---------------------------------------------------------------- stage: classify
 def classify_parts(asset: Asset, targets: list[SubMesh], rigid_attach: bool) -> tuple[list[Part], list[dict]]:
     """Decide how each selected primitive will follow the skeleton, or why it cannot merge.
@@ -287,6 +266,9 @@ def classify_parts(asset: Asset, targets: list[SubMesh], rigid_attach: bool) -> 
             parts.append(Part(sm, prim, mat, prim.material, "rigid", joint=joint))
         else:
             parts.append(Part(sm, prim, mat, prim.material, "static", matrix=world[sm.node]))
+    role_map = roles(asset) if parts else {}
+    for p in parts:
+        p.role = role_map[p.sm.key].role
     return parts, skipped
 
 
@@ -618,7 +600,7 @@ def _apply_layout(p: Part, lay: atl.PartLayout, needs_tangent: bool) -> None:
     if needs_tangent and "TANGENT" not in p.attrs and "normalTexture" in p.material.texture_refs():
         uvk = f"TEXCOORD_{tt.tex_coord(p.material.normal_texture)}"
         if uvk in p.attrs:
-            p.attrs["TANGENT"] = _tangents(p.attrs["POSITION"], p.attrs["NORMAL"], p.attrs[uvk], p.triangles)
+            p.attrs["TANGENT"] = vertex_tangents(p.attrs["POSITION"], p.attrs["NORMAL"], p.attrs[uvk], p.triangles)
     vm = lay.vmap
     if lay.method == "unwrap" or len(vm) != len(p.attrs["POSITION"]):  # re-charted or seam-split
         p.attrs = {k: v[vm] for k, v in p.attrs.items()}
@@ -756,7 +738,7 @@ def _merged_from(gparts: list[Part]) -> list[dict]:
         if nested:
             sources += [{**src, "first_triangle": int(first + src.get("first_triangle", 0))} for src in nested]
         else:
-            sources.append({"name": p.sm.name, "node_path": p.sm.node_path, "first_triangle": int(first), "triangles": int(len(p.triangles))})
+            sources.append({"name": p.sm.name, "node_path": p.sm.node_path, "role": p.role, "first_triangle": int(first), "triangles": int(len(p.triangles))})
         first += len(p.triangles)
     return sources
 
