@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from pipeline.anim.posespec import resolve_pose_spec
+from pipeline.anim.posespec import PoseUnavailable, resolve_pose_spec
 from pipeline.errors import InputError
 from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.gltf.select import select
@@ -78,6 +78,8 @@ def _pose_worlds(asset: Asset, poses: list[str]) -> list:
     for spec in poses:
         try:
             world, _ = resolve_pose_spec(asset, spec, source="decimate_hidden", place="poses")
+        except PoseUnavailable:
+            continue  # a morph pose moves no joint: the rest pose covers it
         except InputError as e:
             raise OpError(f"decimate_hidden: {e.message}") from None
         out.append(world)

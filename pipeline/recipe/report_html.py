@@ -185,8 +185,16 @@ def render_html(report: dict, out_dir: Path) -> str:
     title = f"avatar-pipeline report: {report.get('recipe', '')}"
     head = (f"<h1>{_e(title)} {_badge(ok)}</h1><p class=muted>input <code>{_e(report.get('input_file', ''))}</code> &rarr; "
             f"output <code>{_e(report.get('output_file', ''))}</code>. Re-run: <code>avatar-pipeline run {_e(report.get('recipe', 'RECIPE'))}</code></p>")
-    body = "\n".join([head, _validation(report, out_dir), _budget(report), _totals(report), _steps(report, out_dir), _timings(report, out_dir)])
+    body = "\n".join([head, _warnings(report), _validation(report, out_dir), _budget(report), _totals(report), _steps(report, out_dir), _timings(report, out_dir)])
     return f"<!doctype html><html><head><meta charset=utf-8><title>{_e(title)}</title><style>{_CSS}</style></head><body>\n{body}\n</body></html>\n"
+
+
+def _warnings(report: dict) -> str:
+    """What the run could not do or keep (skipped poses, steps that matched nothing, loader notes)."""
+    items = report.get("warnings") or []
+    if not items:
+        return ""
+    return "<h2>Warnings</h2><ul>" + "".join(f"<li>{_e(w)}</li>" for w in items) + "</ul>"
 
 
 def write_html(report: dict, out_dir: Path) -> Path:

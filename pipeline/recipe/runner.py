@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.anim.posespec import resolve_pose_spec
+from pipeline.anim.posespec import PoseUnavailable, resolve_pose_spec
 from pipeline.budget.check import check
 from pipeline.errors import InputError
 from pipeline.files import atomic_write, check_output_dir, check_output_file
@@ -65,7 +65,10 @@ def _preflight(rec, asset, src: str) -> None:
     """
     if rec.validation is not None:
         for pi, pose in enumerate(rec.validation.poses):
-            resolve_pose_spec(asset, pose, source=src, place=f"validation.poses[{pi}]", bone_map=rec.validation.bone_map)
+            try:
+                resolve_pose_spec(asset, pose, source=src, place=f"validation.poses[{pi}]", bone_map=rec.validation.bone_map)
+            except PoseUnavailable:
+                pass  # skipped by the validation, with a warning in the report
     if rec.steps:
         step = rec.steps[0]
         select(asset, step.select, step.exclude, allow_empty=step.allow_empty, source=src, place=f"steps[0] ({step.op}).select")
@@ -88,6 +91,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     source_asset = copy.deepcopy(asset)  # the untouched input, for validation
     ops = load_ops()
     report: dict = {"recipe": src, "input_file": str(in_path), "output_file": str(out_path), "input": totals(asset)}
+    warnings: list[str] = [f"input: {w}" for w in asset.warnings]
     steps = []
     summary: list[str] = []  # printed once the run has finished (see the module docstring)
     log = summary.append
@@ -96,13 +100,15 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     for i, step in enumerate(rec.steps):
         place = f"steps[{i}] ({step.op})"
         targets = select(asset, step.select, step.exclude, allow_empty=step.allow_empty, source=src, place=f"{place}.select")
+        if not targets:
+            warnings.append(f"{place}: {step.select!r} matched nothing on this avatar (allow_empty), so the step changed nothing")
         before = totals(asset)
         t0 = time.perf_counter()
         staging.mkdir(parents=True, exist_ok=True)
         with step_progress(f"{i + 1}/{len(rec.steps)} {step.name or step.op}", enabled=progress and not quiet) as cb:
             ctx.progress = cb
             try:
-                metrics = ops[step.op].run(asset, targets, step, ctx) or {}
+                metrics = (ops[step.op].run(asset, targets, step, ctx) or {}) if targets else {"note": "nothing matched; not run"}
             except OpError as e:
                 raise InputError(src, place, str(e)) from None
         secs = time.perf_counter() - t0
@@ -129,11 +135,12 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     validation_rows: list = []
     if rec.validation is not None:
         staging.mkdir(parents=True, exist_ok=True)
-        validation_rows = run_validation(source_asset, asset, rec.validation, staging)
+        validation_rows = run_validation(source_asset, asset, rec.validation, staging, warnings)
         timings = rig_timings(staging)
         if timings:
             report["rig_timings"] = timings
     report["validation"] = validation_rows
+    report["warnings"] = warnings
     report["passed"] = all(r["ok"] for r in budget_rows) and all(r.get("passed", True) for r in validation_rows)
     log(_summary_line("output:", report["output"]))
 
@@ -154,6 +161,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
     for r in validation_rows:
         if not r.get("passed", True):
             log(f"validation FAIL: view {r.get('view')} pose {r.get('pose')} region {r.get('region')}: flip_mean {r.get('flip_mean')}")
+    summary += [f"warning: {w}" for w in warnings]
     log(f"report: {out_dir / 'report.json'}")
     if not quiet:
         print("\n".join(summary), file=sys.stderr)

@@ -29,7 +29,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from pipeline.anim.posespec import morph_names, resolve_pose_spec
+from pipeline.anim.posespec import PoseUnavailable, morph_names, resolve_pose_spec
 from pipeline.files import safe_stem
 from pipeline.gltf.asset import Asset
 from pipeline.render import TIMING_FRAMES, render_views, time_rig
@@ -132,8 +132,11 @@ class ValidationOptions(BaseModel):
 
 
 # ------------------------------------------------------------------------------ run
-def run_validation(source: Asset, output: Asset, options: ValidationOptions, out_dir: Path) -> list[dict]:
+def run_validation(source: Asset, output: Asset, options: ValidationOptions, out_dir: Path, warnings: list[str] | None = None) -> list[dict]:
     """Render, diff and judge; write ``validation/*.png`` under ``out_dir``; return rows.
+
+    An ``expr:`` pose the source avatar has no morphs for is skipped, and why is appended
+    to ``warnings``: one recipe serves avatars with and without facial morphs.
 
     Each row is ``{"view", "pose", "region", "flip_mean", "psnr", "passed"}`` plus
     ``rmse``, ``failed_pixel_pct``, ``max_error``, ``pixels``, ``rig``, the applied
@@ -146,7 +149,12 @@ def run_validation(source: Asset, output: Asset, options: ValidationOptions, out
     rows: list[dict] = []
     for pi, pose in enumerate(options.poses):
         place = f"validation.poses[{pi}]"
-        w_src, m_src = resolve_pose_spec(source, pose, place=place, bone_map=options.bone_map)
+        try:
+            w_src, m_src = resolve_pose_spec(source, pose, place=place, bone_map=options.bone_map)
+        except PoseUnavailable as e:
+            if warnings is not None:
+                warnings.append(f"{place}: skipped: {e.message}")
+            continue
         w_out, m_out = resolve_pose_spec(output, pose, place=place, strict=False, bone_map=options.bone_map)
         frame = avatar_frame(source, w_src if w_src is not None else source.world_matrices(), m_src)
         kw = {"rig": options.rig, "size": options.size, "supersample": options.supersample, "frame": frame}
@@ -186,11 +194,19 @@ def run_validation(source: Asset, output: Asset, options: ValidationOptions, out
                     row["warning"] = f"output lacks morph targets {', '.join(lost)}"
                 rows.append(row)
     if options.time_rigs:
-        w0 = resolve_pose_spec(source, options.poses[0], place="validation.poses[0]", bone_map=options.bone_map)[0] if options.poses else None
+        w0 = _first_pose(source, options)
         frame = avatar_frame(source, w0 if w0 is not None else source.world_matrices())
         timings = [time_rig(source, rig, view="upper_body", size=options.size, frames=options.timing_frames, world=w0, frame=frame) for rig in RIGS]
         (vdir / "rig_timings.json").write_text(json.dumps(timings, indent=2) + "\n")
     return rows
+
+
+def _first_pose(source: Asset, options: ValidationOptions):
+    """World matrices of the first validation pose for rig timings (rest when it cannot be shown)."""
+    try:
+        return resolve_pose_spec(source, options.poses[0], place="validation.poses[0]", bone_map=options.bone_map)[0] if options.poses else None
+    except PoseUnavailable:
+        return None
 
 
 def rig_timings(out_dir: Path) -> list[dict]:

@@ -5,8 +5,8 @@ signals), its signing space (head to waist, arms' reach) and its silhouette (hai
 profile), so the views are placed from landmarks rather than fixed coordinates, which
 makes the same recipe work on avatars of any size.  Landmarks come, in order of trust,
 from the eye and head joints (VRM ``leftEye``/``rightEye``/``head``, MakeHuman
-``eye.L``/``eye.R``/``head``), then from named sub-meshes (``eye``, ``teeth``,
-``tongue``), then from the bounding box.  glTF is y-up and an avatar faces +Z (the
+``eye.L``/``eye.R``/``head``) where they sit on the eyes, then from the parts whose role is
+eyes, teeth or tongue (:mod:`pipeline.gltf.roles`), then from the bounding box.  glTF is y-up and an avatar faces +Z (the
 side its eyes are on is used, so a -Z avatar also works); its left is +X.
 
 Cameras are computed once from the *source* avatar and reused for the output, so that a
@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.gltf.asset import Asset
+from pipeline.gltf.roles import roles
 from pipeline.render.scene import posed_vertices
 
 VIEWS = ("face", "upper_body", "profile_left", "profile_right", "back", "three_quarter", "full")
@@ -44,8 +45,6 @@ and box-filter down, so edges are anti-aliased and a diff does not score jaggies
 _LEFT_EYE = re.compile(r"^(j_adj_l_faceeye|lefteye|left_eye|eye[._ -]?l|l[._ -]?eye|eyeleft|eye_left)$", re.I)
 _RIGHT_EYE = re.compile(r"^(j_adj_r_faceeye|righteye|right_eye|eye[._ -]?r|r[._ -]?eye|eyeright|eye_right)$", re.I)
 _HEAD = re.compile(r"^(j_bip_c_head|head)$", re.I)
-_EYE_MESH = re.compile(r"eye(?!brow|lash|lid|[ _.-]?shadow)", re.I)
-_MOUTH_MESH = re.compile(r"teeth|tooth|tongue|mouth|lips?\b", re.I)
 
 
 @dataclass
@@ -127,39 +126,73 @@ def _named_nodes(asset: Asset, pattern: re.Pattern) -> list[int]:
     return [i for i, n in enumerate(asset.nodes) if n.name and pattern.match(n.name)]
 
 
-def avatar_frame(asset: Asset, world: np.ndarray | None = None, morphs: dict[str, float] | None = None) -> AvatarFrame:
-    """Find the landmarks of ``asset`` posed by ``world`` (rest pose when ``None``)."""
-    if world is None:
-        world = asset.world_matrices()
-    up = np.array([0.0, 1.0, 0.0])
-    per_mesh: dict[str, np.ndarray] = {}
-    allpts = []
+def _posed_parts(asset: Asset, world: np.ndarray, morphs) -> dict[tuple[int, int, int], np.ndarray]:
+    """Posed vertices of every drawn sub-mesh with triangles, by :attr:`SubMesh.key`."""
+    out = {}
     for sm in asset.submeshes():
         if len(asset.primitive(sm).triangles()) == 0:
             continue
-        p, _ = posed_vertices(asset, sm, world, morphs)
-        per_mesh[f"{sm.node_path}|{sm.name}"] = p
-        allpts.append(p)
-    if not allpts:
+        out[sm.key] = posed_vertices(asset, sm, world, morphs)[0]
+    return out
+
+
+def _role_points(parts: dict, found: dict, wanted: tuple[str, ...]) -> np.ndarray | None:
+    pts = [p for k, p in parts.items() if k in found and found[k].role in wanted]
+    return np.concatenate(pts) if pts else None
+
+
+def _eyes_from_geometry(eye_pts: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+    """Centres of the left and right halves of the eye parts (+X is the avatar's left)."""
+    if eye_pts is None:
+        return None
+    cx = float(eye_pts[:, 0].min() + eye_pts[:, 0].max()) / 2  # not the median: eyes differ in vertex count
+    lp, rp = eye_pts[eye_pts[:, 0] >= cx], eye_pts[eye_pts[:, 0] < cx]
+    if not len(lp) or not len(rp):
+        return None
+    return (lp.min(0) + lp.max(0)) / 2, (rp.min(0) + rp.max(0)) / 2
+
+
+def _joints_on_eyes(el: np.ndarray, er: np.ndarray, geo: tuple[np.ndarray, np.ndarray] | None) -> bool:
+    """Whether eye joints sit on the eyes: some rigs (VRoid's ``J_Adj_*_FaceEye``) put them
+    at a pivot away from the eyeball, and a face view framed on them misses the eyes."""
+    if geo is None:
+        return True
+    ipd = max(float(np.linalg.norm(geo[0] - geo[1])), 1e-6)
+    return max(float(np.linalg.norm(el - geo[0])), float(np.linalg.norm(er - geo[1]))) < 0.35 * ipd
+
+
+def _find_eyes(asset: Asset, world: np.ndarray, eye_pts: np.ndarray | None):
+    """``(left, right, source)``: eye joints when they sit on the eyes, else the eye parts, else None."""
+    geo = _eyes_from_geometry(eye_pts)
+    li, ri = _named_nodes(asset, _LEFT_EYE), _named_nodes(asset, _RIGHT_EYE)
+    if li and ri:
+        el, er = world[li[0]][:3, 3].copy(), world[ri[0]][:3, 3].copy()
+        if _joints_on_eyes(el, er, geo):
+            return el, er, "joints"
+    if geo is not None:
+        return geo[0], geo[1], "submeshes"
+    return None, None, "bounds"
+
+
+def avatar_frame(asset: Asset, world: np.ndarray | None = None, morphs: dict[str, float] | None = None) -> AvatarFrame:
+    """Find the landmarks of ``asset`` posed by ``world`` (rest pose when ``None``).
+
+    The eyes and the mouth are the parts whose role (:mod:`pipeline.gltf.roles`) says so,
+    so primitives inside one mesh (VRoid's ``Face``) and unnamed parts count too.
+    """
+    if world is None:
+        world = asset.world_matrices()
+    up = np.array([0.0, 1.0, 0.0])
+    parts = _posed_parts(asset, world, morphs)
+    if not parts:
         z = np.zeros(3)
         return AvatarFrame(z - 0.5, z + 0.5, np.array([0.03, 0, 0.1]), np.array([-0.03, 0, 0.1]), np.array([0, -0.07, 0.1]), np.array([0.0, 0, 1]), up, "bounds")
-    pts = np.concatenate(allpts)
+    pts = np.concatenate(list(parts.values()))
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     h = float(hi[1] - lo[1]) or 1.0
     centre = (lo + hi) / 2
-
-    el, er, src = None, None, "bounds"
-    li, ri = _named_nodes(asset, _LEFT_EYE), _named_nodes(asset, _RIGHT_EYE)
-    if li and ri:
-        el, er, src = world[li[0]][:3, 3].copy(), world[ri[0]][:3, 3].copy(), "joints"
-    else:
-        eye_pts = [p for k, p in per_mesh.items() if _EYE_MESH.search(k.split("|")[-1])]
-        if eye_pts:
-            ep = np.concatenate(eye_pts)
-            cx = float(np.median(ep[:, 0]))
-            lp, rp = ep[ep[:, 0] >= cx], ep[ep[:, 0] < cx]
-            if len(lp) and len(rp):
-                el, er, src = (lp.min(0) + lp.max(0)) / 2, (rp.min(0) + rp.max(0)) / 2, "submeshes"
+    found = roles(asset)
+    el, er, src = _find_eyes(asset, world, _role_points(parts, found, ("eyes",)))
     heads = _named_nodes(asset, _HEAD)
     head = world[heads[0]][:3, 3] if heads else None
 
@@ -175,20 +208,19 @@ def avatar_frame(asset: Asset, world: np.ndarray | None = None, morphs: dict[str
     ref = head if head is not None else centre
     dz = float((el[2] + er[2]) / 2 - ref[2]) if src != "bounds" else 1.0
     forward = np.array([0.0, 0.0, 1.0 if dz >= 0 else -1.0])
-
-    ipd = max(float(np.linalg.norm(el - er)), 0.02 * h)
-    mouth = None
-    mouth_pts = [p for k, p in per_mesh.items() if _MOUTH_MESH.search(k.split("|")[-1])]
-    if mouth_pts:
-        mp = np.concatenate(mouth_pts)
-        m = (mp.min(0) + mp.max(0)) / 2
-        # front of the teeth/tongue: the lips sit there
-        m[2] = mp[:, 2].max() if forward[2] > 0 else mp[:, 2].min()
-        if abs(m[1] - (el[1] + er[1]) / 2) < 3 * ipd:
-            mouth = m
-    if mouth is None:
-        mouth = (el + er) / 2 - up * 1.15 * ipd + forward * 0.1 * ipd
+    mouth = _mouth(_role_points(parts, found, ("teeth", "tongue")), el, er, forward, up, h)
     return AvatarFrame(lo, hi, el, er, mouth, forward, up, src)
+
+
+def _mouth(mp: np.ndarray | None, el: np.ndarray, er: np.ndarray, forward: np.ndarray, up: np.ndarray, h: float) -> np.ndarray:
+    """The lips: in front of the teeth and tongue, else a face's proportion below the eyes."""
+    ipd = max(float(np.linalg.norm(el - er)), 0.02 * h)
+    if mp is not None:
+        m = (mp.min(0) + mp.max(0)) / 2
+        m[2] = mp[:, 2].max() if forward[2] > 0 else mp[:, 2].min()  # front of the teeth/tongue: the lips sit there
+        if abs(m[1] - (el[1] + er[1]) / 2) < 3 * ipd:
+            return m
+    return (el + er) / 2 - up * 1.15 * ipd + forward * 0.1 * ipd
 
 
 _YFOV = np.deg2rad(25.0)

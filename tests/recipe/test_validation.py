@@ -179,3 +179,40 @@ def test_rotation_pose_spec_opens_the_jaw(reference_path):
     for bad in ("rotate:nojaw:x:20", "rotate:jaw:q:20", "rotate:jaw:x:wide"):
         with pytest.raises(InputError, match="pose"):
             resolve_pose_spec(a, bad)
+
+
+def test_expression_poses_follow_each_avatars_naming(reference_path, makehuman_path, skinned_asset, tmp_path):
+    from pipeline.anim.posespec import PoseUnavailable
+    from pipeline.gltf import io as gltf_io
+
+    ref = gltf_io.load(reference_path)
+    assert resolve_pose_spec(ref, "expr:blink=1")[1] == {"blink_L": 1.0, "blink_R": 1.0}
+    assert resolve_pose_spec(ref, "expr:blinkLeft=0.5,surprised=1")[1] == {"blink_L": 0.5, "brow_raise": 1.0}
+    arkit = copy.deepcopy(skinned_asset)
+    arkit.meshes[0].target_names = ["eyeBlinkLeft"]
+    arkit.meshes[0].primitives[0].targets = arkit.meshes[0].primitives[0].targets[:1]
+    assert resolve_pose_spec(arkit, "expr:blinkLeft=1")[1] == {"eyeBlinkLeft": 1.0}
+    with pytest.raises(InputError, match="unknown expression 'wink'"):
+        resolve_pose_spec(ref, "expr:wink=1")
+    mh = gltf_io.load(makehuman_path)
+    with pytest.raises(PoseUnavailable, match="no morphs for expression 'blink'.*no named morph targets"):
+        resolve_pose_spec(mh, "expr:blink=1")
+    # a validation run skips it and says so; the other poses are judged
+    warnings: list[str] = []
+    opts = ValidationOptions(views=["face"], size=48, supersample=1, poses=["expr:blink=1", "rest"], regions=["image"], time_rigs=False)
+    rows = run_validation(mh, mh, opts, tmp_path, warnings)
+    assert {r["pose"] for r in rows} == {"rest"}
+    assert len(warnings) == 1 and warnings[0].startswith("validation.poses[0]: skipped:")
+
+
+def test_rotation_names_a_joint_by_humanoid_role(makehuman_path):
+    from pipeline.gltf import io as gltf_io
+
+    a = gltf_io.load(makehuman_path)
+    with pytest.raises(KeyError):
+        a.node_index("neck")
+    world, _ = resolve_pose_spec(a, "rotate:neck:y:45")
+    neck, head = a.node_index("neck01"), a.node_index("head")
+    rest = a.world_matrices()
+    assert np.allclose(world[neck][:3, 3], rest[neck][:3, 3]) and not np.allclose(world[neck][:3, :3], rest[neck][:3, :3])
+    assert not np.allclose(world[head][:3, 3], rest[head][:3, 3])  # the head swings with the neck
