@@ -467,3 +467,44 @@ def draco_parts(asset) -> tuple[dict, bytes]:
     prim["extensions"] = {"KHR_draco_mesh_compression": {"bufferView": len(doc["bufferViews"]) - 1, "attributes": attributes}}
     doc["extensionsUsed"] = doc["extensionsRequired"] = ["KHR_draco_mesh_compression"]
     return doc, blob
+
+
+# ---------------------------------------------------------------- textures and normal maps
+def png_raw(rows: list[bytes], width: int, height: int, bit_depth: int, colour_type: int, chunks: dict[bytes, bytes] | None = None) -> bytes:
+    """A PNG from already packed scanlines, for encodings Pillow cannot write (16-bit RGB/LA, 2-bit grey, keys).
+
+    ``chunks`` (e.g. ``{b"PLTE": ..., b"tRNS": ...}``) go between IHDR and IDAT in order.
+    """
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    ihdr = struct.pack(">IIBBBBB", width, height, bit_depth, colour_type, 0, 0, 0)
+    body = b"".join(chunk(k, v) for k, v in (chunks or {}).items())
+    idat = zlib.compress(b"".join(b"\0" + r for r in rows))
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + body + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+def quad(material: Material, *, uv=None, normal=(0.0, 0.0, 1.0), tangent=None, image: bytes | None = None, normal_image: bytes | None = None) -> Asset:
+    """A unit quad in the XY plane facing +Z; ``image`` is its base colour, ``normal_image`` its normal map.
+
+    Default UVs show an image upright (u right, glTF v down); ``normal`` and ``tangent``
+    are given to all four vertices.
+    """
+    pos = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]], np.float32)
+    uv = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], np.float32) if uv is None else np.asarray(uv, np.float32)
+    attrs = {"POSITION": pos, "NORMAL": np.tile(np.asarray(normal, np.float32), (4, 1)), "TEXCOORD_0": uv}
+    if tangent is not None:
+        attrs["TANGENT"] = np.tile(np.asarray(tangent, np.float32), (4, 1))
+    a = Asset()
+    for slot, data in (("base_color_texture", image), ("normal_texture", normal_image)):
+        if data is not None:
+            a.images.append(Image(data, "image/jpeg" if data[:2] == b"\xff\xd8" else "image/png"))
+            a.textures.append(Texture(source=len(a.images) - 1))
+            setattr(material, slot, TextureRef(len(a.textures) - 1))
+    a.materials = [material]
+    a.meshes = [Mesh("Quad", [Primitive(attrs, np.array([0, 1, 2, 0, 2, 3], np.uint32), material=0)])]
+    a.nodes = [Node(name="Quad", mesh=0)]
+    a.scenes = [{"nodes": [0]}]
+    return a

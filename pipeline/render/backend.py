@@ -8,10 +8,13 @@ Why this module exists
 * Creating an EGL context costs far more than a frame, so one ``OffscreenRenderer`` is
   kept per process and resized on demand.
 * pyrender has no alpha test (``MASK`` renders like ``BLEND``), shades the back faces of
-  double-sided cards with the front normal, and allows only 4 lights of a kind.  We keep
-  pyrender but give *our* renderer instance a shader cache that serves a patched
-  ``mesh.frag`` (alpha test for ``MASK``, flipped normals on back faces) and a depth shader
-  that drops ``MASK``/``BLEND`` primitives from shadow maps, and we raise the light limit.
+  double-sided cards with the front normal, ignores vertex tangents (it tests a
+  ``HAS_TANGENTS`` define it never sets, so normal maps always take a right-handed
+  screen-space frame), and allows only 4 lights of a kind.  We keep pyrender but give
+  *our* renderer instance a shader cache that serves a patched ``mesh.frag`` (alpha test
+  for ``MASK``, flipped normals on back faces, the vertex TBN wherever tangents are
+  uploaded) and a depth shader that drops ``MASK``/``BLEND`` primitives from shadow maps,
+  and we raise the light limit.
   The patch is generated from the installed pyrender shader text, so it follows the
   installed version; if the anchors are missing we fail with a clear message.
 """
@@ -62,9 +65,11 @@ def _shader_dir() -> Path:
     text = (src / "mesh.frag").read_text()
     anchor_n = "vec3 n = normalize(get_normal());"
     anchor_c = "frag_color = clamp("
-    if anchor_n not in text or anchor_c not in text:
+    anchor_t = "#ifndef HAS_TANGENTS"
+    if anchor_n not in text or anchor_c not in text or anchor_t not in text:
         raise RuntimeError(f"render: unsupported pyrender version: {src / 'mesh.frag'} lacks the expected shader lines")
     text = text.replace(anchor_n, "vec3 n = normalize(gl_FrontFacing ? get_normal() : -get_normal());")
+    text = text.replace(anchor_t, "#ifndef TANGENT_LOC")  # the vertex shader's tbn exists exactly then
     i = text.index(anchor_c)
     j = text.index(";", i) + 1
     text = text[:j] + _MASK_PATCH + text[j:]

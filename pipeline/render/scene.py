@@ -16,6 +16,8 @@ forward renderer can:
 * ``doubleSided``: culling off; the patched shader flips normals on back faces.
 * Vertex colours (``COLOR_0``) multiply the base colour, as glTF specifies.
 * UVs are flipped to OpenGL's convention (glTF's v=0 is the image's top row).
+* Normal maps get tangents: the primitive's ``TANGENT`` posed with it, else tangents
+  generated from the sampled UVs (glTF requires them; the patched shader uses them).
 * ``MASK`` and ``BLEND`` primitives cast no shadows (pyrender's depth pass cannot
   alpha-test; a card's full quad shadow would be a worse lie than none).
 """
@@ -27,11 +29,35 @@ import numpy as np
 from pipeline.anim.skinning import apply_morphs, joint_matrices, morph_weights_by_name
 from pipeline.gltf.asset import Asset, Material, SubMesh
 from pipeline.gltf.extensions import ext_texture_webp, khr_texture_transform
+from pipeline.mesh.tangents import vertex_tangents
 from pipeline.render.backend import pyrender_module
 from pipeline.texture.images import decode_image
 
 BACKGROUND = (0.32, 0.33, 0.35)
 """Linear-ish mid grey: dark hair and light skin both stand out against it."""
+
+
+def _skin_blend(asset: Asset, sm: SubMesh, world: np.ndarray) -> np.ndarray | None:
+    """Per-vertex blended skin matrices ``(n, 4, 4)``, or ``None`` for a primitive that is not skinned."""
+    prim = asset.primitive(sm)
+    node = asset.nodes[sm.node]
+    if node.skin is None or "JOINTS_0" not in prim.attributes or "WEIGHTS_0" not in prim.attributes:
+        return None
+    mats = joint_matrices(asset, node.skin, world)
+    wt = prim.attributes["WEIGHTS_0"].astype(np.float64)
+    s = wt.sum(axis=1, keepdims=True)
+    wt = np.where(s > 0, wt / np.where(s > 0, s, 1), wt)
+    blended = np.einsum("nk,nkij->nij", wt, mats[prim.attributes["JOINTS_0"].astype(np.int64)])
+    # vertices with no weights fall back to the node transform (all-zero blend otherwise)
+    none = s[:, 0] <= 0
+    if none.any():
+        blended[none] = world[sm.node]
+    return blended
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    ln = np.linalg.norm(v, axis=1, keepdims=True)
+    return v / np.where(ln > 1e-12, ln, 1.0)
 
 
 def posed_vertices(asset: Asset, sm: SubMesh, world: np.ndarray, morphs: dict[str, float] | None):
@@ -41,20 +67,11 @@ def posed_vertices(asset: Asset, sm: SubMesh, world: np.ndarray, morphs: dict[st
     matrices are applied to the normals too, which the renderer needs.
     """
     prim = asset.primitive(sm)
-    node = asset.nodes[sm.node]
     w = morph_weights_by_name(asset, sm.mesh, morphs)
     pts = apply_morphs(prim, w)
     nrm = apply_morphs(prim, w, "NORMAL") if "NORMAL" in prim.attributes else None
-    if node.skin is not None and "JOINTS_0" in prim.attributes and "WEIGHTS_0" in prim.attributes:
-        mats = joint_matrices(asset, node.skin, world)
-        wt = prim.attributes["WEIGHTS_0"].astype(np.float64)
-        s = wt.sum(axis=1, keepdims=True)
-        wt = np.where(s > 0, wt / np.where(s > 0, s, 1), wt)
-        blended = np.einsum("nk,nkij->nij", wt, mats[prim.attributes["JOINTS_0"].astype(np.int64)])
-        # vertices with no weights fall back to the node transform (all-zero blend otherwise)
-        none = s[:, 0] <= 0
-        if none.any():
-            blended[none] = world[sm.node]
+    blended = _skin_blend(asset, sm, world)
+    if blended is not None:
         p = np.einsum("nij,nj->ni", blended[:, :3, :3], pts) + blended[:, :3, 3]
         n = None if nrm is None else np.einsum("nij,nj->ni", blended[:, :3, :3], nrm)
     else:
@@ -64,10 +81,28 @@ def posed_vertices(asset: Asset, sm: SubMesh, world: np.ndarray, morphs: dict[st
         if nrm is not None:
             nm = np.linalg.inv(m[:3, :3]).T
             n = nrm @ nm.T
-    if n is not None:
-        ln = np.linalg.norm(n, axis=1, keepdims=True)
-        n = n / np.where(ln > 1e-12, ln, 1.0)
-    return p, n
+    return p, None if n is None else _unit(n)
+
+
+def posed_tangents(asset: Asset, sm: SubMesh, world: np.ndarray, morphs: dict[str, float] | None, nrm: np.ndarray) -> np.ndarray:
+    """The primitive's own ``TANGENT`` posed like its positions (morph deltas, skin or node matrix).
+
+    xyz is re-orthogonalised against the posed normal ``nrm``; a mirroring node matrix
+    flips ``w``, since it flips ``cross(normal, tangent)`` but not the bitangent.
+    """
+    prim = asset.primitive(sm)
+    base = prim.attributes["TANGENT"].astype(np.float64)
+    weights = morph_weights_by_name(asset, sm.mesh, morphs) or []
+    xyz = base[:, :3] + sum((wi * t["TANGENT"][:, :3] for wi, t in zip(weights, prim.targets) if wi and "TANGENT" in t), np.zeros(3))
+    blended = _skin_blend(asset, sm, world)
+    if blended is not None:
+        xyz, flip = np.einsum("nij,nj->ni", blended[:, :3, :3], xyz), np.sign(np.linalg.det(blended[:, :3, :3]))
+    else:
+        m = world[sm.node][:3, :3]
+        xyz, flip = xyz @ m.T, np.sign(np.linalg.det(m))
+    xyz = _unit(xyz - nrm * (nrm * xyz).sum(1, keepdims=True))
+    w = np.where(base[:, 3] * flip < 0, -1.0, 1.0) if base.shape[1] > 3 else np.ones(len(base))
+    return np.concatenate([xyz, w[:, None]], axis=1)
 
 
 def _smooth_normals(pos: np.ndarray, tris: np.ndarray) -> np.ndarray:
@@ -170,8 +205,8 @@ class _MaterialCache:
         return self.cache[index]
 
 
-def _texcoords(prim, material) -> dict[str, np.ndarray]:
-    """pyrender's ``texcoord_0``: the UV set the base colour samples, its KHR_texture_transform applied.
+def _sampled_uv(prim, material) -> np.ndarray | None:
+    """The UV set the base colour samples, its KHR_texture_transform applied (glTF convention).
 
     pyrender samples every map with one UV set and knows no texture transform, so the base
     colour's set and transform stand for all maps (gltfpack's quantized UVs rely on the
@@ -182,12 +217,36 @@ def _texcoords(prim, material) -> dict[str, np.ndarray]:
         ref = next(iter(material.texture_refs().values()), None) if material is not None else None
     name = f"TEXCOORD_{khr_texture_transform.tex_coord(ref) if ref is not None else 0}"
     if name not in prim.attributes:
-        return {}
+        return None
     uv = prim.attributes[name].astype(np.float64)
     m = khr_texture_transform.matrix(ref)
-    uv = uv @ m[:2, :2].T + m[:2, 2]
-    uv[:, 1] = 1.0 - uv[:, 1]
-    return {"texcoord_0": uv.astype(np.float32)}
+    return uv @ m[:2, :2].T + m[:2, 2]
+
+
+def _gl_texcoords(uv: np.ndarray | None) -> dict[str, np.ndarray]:
+    """pyrender's ``texcoord_0``: v flipped to OpenGL's convention (glTF's v=0 is the image's top row)."""
+    if uv is None:
+        return {}
+    gl = uv.copy()
+    gl[:, 1] = 1.0 - gl[:, 1]
+    return {"texcoord_0": gl.astype(np.float32)}
+
+
+def _tangents(asset: Asset, sm: SubMesh, world, morphs, pos, nrm, uv, tris) -> dict[str, np.ndarray]:
+    """pyrender's ``tangents`` for a normal-mapped primitive: its own ``TANGENT``, else generated.
+
+    Without tangents pyrender builds the frame from screen-space UV derivatives and always
+    right-handed, so a normal map on mirrored UVs would shade with its green channel upside
+    down; glTF asks for generated tangents instead (:mod:`pipeline.mesh.tangents`), made
+    from the UVs the maps are sampled with.
+    """
+    if "TANGENT" in asset.primitive(sm).attributes:
+        t = posed_tangents(asset, sm, world, morphs, nrm)
+    elif uv is not None:
+        t = vertex_tangents(pos, nrm, uv, tris)
+    else:
+        return {}
+    return {"tangents": t.astype(np.float32)}
 
 
 def build_scene(
@@ -219,7 +278,10 @@ def build_scene(
         if nrm is None:
             nrm = _smooth_normals(pos, tris)
         centre = pos.mean(axis=0)
-        kw = _texcoords(prim, asset.material_of(prim))
+        uv = _sampled_uv(prim, asset.material_of(prim))
+        kw = _gl_texcoords(uv)
+        if mat.normalTexture is not None:
+            kw.update(_tangents(asset, sm, world, morphs, pos, nrm, uv, tris))
         if "COLOR_0" in prim.attributes:
             col = prim.attributes["COLOR_0"].astype(np.float32).copy()
             if col.shape[1] == 3:

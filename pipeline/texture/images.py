@@ -41,14 +41,26 @@ def decode_image(asset, index: int) -> np.ndarray:
 
 
 def decode_rgba(data: bytes) -> np.ndarray:
-    """Decode PNG/JPEG bytes to an ``(h, w, 4)`` float32 array in [0, 1]."""
+    """Decode PNG/JPEG bytes to an ``(h, w, 4)`` float32 array in [0, 1].
+
+    Pillow converts every 8-bit mode (palette with or without tRNS, 1/2/4-bit, grey+alpha,
+    CMYK) and 16-bit colour PNGs (which it opens as 8-bit RGB/RGBA) to RGBA itself; 16-bit
+    grey it opens as integers that its RGBA conversion clips, so it is scaled here.
+    """
     with _PIL.open(io.BytesIO(data)) as im:
-        if im.mode in ("I;16", "I;16B", "I"):
-            arr = np.asarray(im, dtype=np.float32) / 65535.0
-            arr = np.repeat(arr[..., None], 3, axis=2)
-            return np.concatenate([arr, np.ones_like(arr[..., :1])], axis=2)
+        if im.mode.startswith("I;16") or im.mode == "I":
+            return _grey16_rgba(im)
         rgba = np.asarray(im.convert("RGBA"), dtype=np.float32) / 255.0
     return rgba
+
+
+def _grey16_rgba(im) -> np.ndarray:
+    """16-bit grey as RGBA; a tRNS grey key (``info["transparency"]``) is alpha 0 where it matches."""
+    raw = np.asarray(im, dtype=np.float32)
+    key = im.info.get("transparency")
+    alpha = np.ones_like(raw) if not isinstance(key, int) else (raw != key).astype(np.float32)
+    grey = raw / 65535.0
+    return np.stack([grey, grey, grey, alpha], axis=2)
 
 
 def encode_png(rgba: np.ndarray) -> bytes:

@@ -416,3 +416,30 @@ def test_webp_textures_merge_into_the_atlas_with_their_pixels(tmp_path):
         return decode_rgba(x.images[x.textures[x.materials[0].base_color_texture.index].source].data)
 
     assert np.array_equal(atlas(b), atlas(png)) and atlas(png)[..., :3].std() > 0.05
+
+
+def test_normal_mapped_part_without_tangents_renders_the_same_after_merging():
+    """merge writes TANGENT for a kept normal map, in glTF's handedness (mirrored UVs: w = -1).
+
+    With the handedness inverted the merged quad's tilted normal map shaded upside down
+    (mean error 24 levels); the part without a normal map gets the +X filler.
+    """
+    from pipeline.render import avatar_frame, render_asset
+    from pipeline.texture.images import encode_png
+    from tests.builders import quad
+
+    texel = np.array([128, 218, 218, 255], np.uint8)  # tilted 45 degrees up the image
+    a = quad(Material("skin", base_color_factor=(0.8, 0.8, 0.8, 1.0)), uv=[[1, 1], [0, 1], [0, 0], [1, 0]], normal_image=encode_png(np.tile(texel, (4, 4, 1))))
+    p = a.meshes[0].primitives[0]
+    a.materials.append(Material("cloth", base_color_factor=(0.2, 0.3, 0.8, 1.0)))
+    a.meshes.append(Mesh("Side", [Primitive({k: v.copy() for k, v in p.attributes.items()}, p.indices.copy(), material=1)]))
+    a.nodes.append(Node(name="Side", mesh=1, translation=(1.2, 0.0, 0.0)))
+    a.scenes[0]["nodes"].append(1)
+    frame = avatar_frame(a)
+    before = render_asset(a, "full", size=64, frame=frame).astype(int)
+    _run(a)
+    merged = a.primitive(a.submeshes()[0])
+    assert len(a.submeshes()) == 1 and a.materials[merged.material].normal_texture is not None
+    assert np.allclose(merged.attributes["TANGENT"], [[-1, 0, 0, -1]] * 4 + [[1, 0, 0, 1]] * 4)
+    after = render_asset(a, "full", size=64, frame=frame).astype(int)
+    assert np.abs(before - after).mean() < 0.5

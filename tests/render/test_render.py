@@ -229,40 +229,6 @@ def test_blend_materials_always_draw_in_the_transparent_pass():
     assert not any(n.mesh.is_transparent for n in scene.mesh_nodes)
 
 
-def _encoded(mode: str, size: tuple[int, int], fmt: str = "PNG") -> bytes:
-    """A uniform texture of one colour (grey for grey modes) in a given Pillow mode and size."""
-    import io
-
-    from PIL import Image as PILImage
-
-    colour = {"RGB": (200, 120, 90), "RGBA": (200, 120, 90, 255), "L": 150, "LA": (150, 255), "I;16": 150 * 257}[mode if mode != "P" else "RGB"]
-    im = PILImage.new(mode if mode != "P" else "RGB", size, colour)
-    if mode == "P":
-        im = im.convert("P", palette=PILImage.Palette.ADAPTIVE, colors=4)
-    buf = io.BytesIO()
-    im.save(buf, format=fmt, **({"quality": 100, "subsampling": 0} if fmt == "JPEG" else {}))
-    return buf.getvalue()
-
-
-@pytest.mark.parametrize(
-    "mode, size, fmt",
-    [("RGB", (2, 2), "JPEG"), ("RGB", (2, 2), "PNG"), ("RGB", (3, 5), "PNG"), ("RGB", (1, 1), "PNG"), ("RGB", (7, 3), "PNG"), ("P", (3, 3), "PNG"), ("L", (3, 3), "PNG"), ("LA", (5, 2), "PNG"), ("I;16", (3, 2), "PNG"), ("RGBA", (3, 3), "PNG")],
-)
-def test_textures_of_any_size_and_channel_count_render_their_colour(mode, size, fmt):
-    """Odd widths, 1x1, 3-channel, palette, grey, grey+alpha and 16-bit textures show the colour they hold.
-
-    A 2x2 RGB texture has 6-byte rows; uploaded as RGB with GL's default 4-byte row alignment it
-    was read skewed (a Ready Player Me body rendered green hands).
-    """
-    grey = mode in ("L", "LA", "I;16")
-    reference = _quad(Material(alpha_mode="OPAQUE"), texture_rgba=np.tile(np.array([150, 150, 150, 255] if grey else [200, 120, 90, 255], np.float32) / 255, (4, 4, 1)))
-    asset = _quad(Material(alpha_mode="OPAQUE"), texture_rgba=np.ones((4, 4, 4), np.float32))
-    asset.images[0] = Image(_encoded(mode, size, fmt), "image/jpeg" if fmt == "JPEG" else "image/png")
-    want = render_asset(reference, "full", size=48)[12:36, 12:36].astype(int)
-    got = render_asset(asset, "full", size=48)[12:36, 12:36].astype(int)
-    assert np.abs(got - want).max() <= 3, f"max channel error {np.abs(got - want).max()}"
-
-
 def test_texture_transform_is_applied_to_the_uvs_it_samples_with():
     """Quantized UVs (gltfpack) rely on KHR_texture_transform; ignoring it samples the wrong texels."""
     from tests.builders import pattern
