@@ -23,6 +23,7 @@ import numpy as np
 
 from pipeline.anim.posespec import PoseUnavailable, resolve_pose_spec
 from pipeline.budget.check import check
+from pipeline.budget.check import resolve as resolve_budget
 from pipeline.errors import InputError
 from pipeline.files import atomic_write, check_output_dir, check_output_file
 from pipeline.gltf import io as gltf_io
@@ -60,8 +61,10 @@ def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool
 def _preflight(rec, asset, src: str) -> None:
     """What can be checked on the input alone fails before the first step, not minutes later.
 
-    The validation poses (morph names, joints, sign names through the bone map) and the
-    first step's selectors; later steps select from what earlier steps made.
+    The validation poses (morph names, joints, sign names through the bone map), every
+    step's selectors up to the first ``merge`` (the only op that makes parts with new
+    names; cards keep their part's name and role) and the budget parts (measured on the
+    output, whose parts keep their input names and roles, merged ones in ``merged_from``).
     """
     if rec.validation is not None:
         for pi, pose in enumerate(rec.validation.poses):
@@ -69,9 +72,13 @@ def _preflight(rec, asset, src: str) -> None:
                 resolve_pose_spec(asset, pose, source=src, place=f"validation.poses[{pi}]", bone_map=rec.validation.bone_map)
             except PoseUnavailable:
                 pass  # skipped by the validation, with a warning in the report
-    if rec.steps:
-        step = rec.steps[0]
-        select(asset, step.select, step.exclude, allow_empty=step.allow_empty, source=src, place=f"steps[0] ({step.op}).select")
+    for i, step in enumerate(rec.steps):
+        select(asset, step.select, step.exclude, allow_empty=step.allow_empty, source=src, place=f"steps[{i}] ({step.op}).select")
+        if step.op == "merge":
+            break
+    if rec.budget is not None:
+        for name, part in resolve_budget(rec.budget, src)[1].items():
+            select(asset, part.select, part.exclude, allow_empty=part.allow_empty, source=src, place=f"budget.parts.{name}.select")
 
 
 def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) -> tuple[int, dict, Path]:

@@ -51,8 +51,10 @@ def test_successful_run_still_prints_its_summary(tmp_path, capsys):
     [
         ('[validation]\nviews = ["face"]\nposes = ["rest", "blink_L=1"]\n', "validation.poses[1]"),
         ('[validation]\nviews = ["face"]\nposes = ["NOSUCHSIGN@0.5"]\n', "validation.poses[0]"),
+        ('[[steps]]\nop = "decimate"\nselect = ["role:teeth"]\nratio = 0.5\n', "steps[1] (decimate).select"),
+        ('[budget.parts.teeth]\nselect = ["Teeth*"]\ntriangles = 500\n', "budget.parts.teeth.select"),
     ],
-    ids=["missing-morph", "unknown-sign"],
+    ids=["missing-morph", "unknown-sign", "later-step-selector", "budget-part"],
 )
 def test_input_only_checks_fail_before_the_first_step(tail, place, tmp_path, capsys, monkeypatch):
     """A pose naming a morph the avatar lacks was reported after every step had run (a minute on real avatars)."""
