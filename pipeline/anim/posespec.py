@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline.anim.expressions import EXPRESSIONS, expression_morphs
+from pipeline.anim.expressions import EXPRESSIONS, expression_morphs, vrm_expression
 from pipeline.anim.poses import resolve_pose
 from pipeline.anim.skeleton import BoneMapError, resolve_bone_map
 from pipeline.errors import InputError
@@ -86,6 +86,10 @@ def _expression_pose(asset: Asset, spec: str, source: str, place: str, strict: b
     known = morph_names(asset)
     morphs: dict[str, float] = {}
     for name, w in _parse_weights(spec, spec[5:], source, place).items():
+        vrm = vrm_expression(asset, name)  # a VRM's own binds, custom expressions too
+        if vrm is not None:
+            morphs.update({m: w * bw for m, bw in vrm.items()})
+            continue
         if name not in EXPRESSIONS:
             raise InputError(source, place, f"pose {spec!r}: unknown expression {name!r}; known: {', '.join(EXPRESSIONS)}")
         found = expression_morphs(name, known)

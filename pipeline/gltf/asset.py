@@ -162,6 +162,14 @@ class Mesh:
     extras: dict[str, Any] = field(default_factory=dict)
     extensions: dict[str, Any] = field(default_factory=dict)
 
+    def target_labels(self, index: int) -> list[str]:
+        """Name of each morph target; unnamed ones get ``<mesh>:target<k>`` (``index`` is the
+        mesh's own), so targets of different meshes never merge by accident."""
+        names = list(self.target_names or [])
+        label = self.name or f"mesh{index}"
+        n = max((len(p.targets) for p in self.primitives), default=0)
+        return [names[k] if k < len(names) and names[k] else f"{label}:target{k}" for k in range(n)]
+
 
 @dataclass
 class Node:
@@ -256,6 +264,9 @@ class Asset:
     # things the loader could not interpret and did not carry, one line each
     warnings: list[str] = field(default_factory=list)
     source_path: str | None = None
+    # (old, new) nodes, meshes or materials an op merged into new ones: extensions that
+    # reference the old ones by index follow them (pipeline.gltf.extensions.keep_references)
+    successors: list[tuple[Any, Any]] = field(default_factory=list)
 
     # ----------------------------------------------------------------- traversal
     def root_nodes(self) -> list[int]:

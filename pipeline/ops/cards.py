@@ -84,6 +84,12 @@ class Options(StepOptions):
     )
     wrap: Literal["lower", "both", "none"] = Field("lower", description="Teeth: which arch cards get the `wrap_rows` (the lower crowns' tops face the camera when the jaw opens). Default lower.")
     never_increase: bool = Field(True, description="Use fewer columns (and rows) when the cards would have as many triangles as the source. Default true.")
+    min_saving: float = Field(
+        0.25,
+        ge=0,
+        lt=1,
+        description="Keep a part as it is when the cards would save less than this fraction of its triangles: lashes that are already cards (MakeHuman) would only lose their look. Default 0.25.",
+    )
     shading: float | None = Field(
         None, ge=0, le=1, description="Baked relief shading in [0, 1]: colour x (1 - k + k |cos|) of ray and hit face, so gaps between teeth stay dark on a smooth card. Default: teeth 1, others 0."
     )
@@ -282,6 +288,10 @@ def card_submesh(asset: Asset, sm: SubMesh, options: Options, world: np.ndarray 
         r2 = max(1, min(rows, per // 6))
         c2 = max(1, (per - 1) // (2 * r2))
         cards = _fit(kind, P, tris, c2, r2, groups, options, eyes, frame, lower_w)
+    n_cards = sum(c.triangle_count for c in cards)
+    if n_src - n_cards < options.min_saving * n_src:
+        note = f"kept: {n_cards} triangles of cards would save less than {options.min_saving:.0%} of its {n_src}"
+        return {"name": sm.name, "cards": 0, "kept": note, "triangles_before": int(n_src), "triangles_after": int(n_src), "bake_seconds": 0.0, "rgba": None}
     size = options.texture_size
     cardfit.pack_atlas(cards, size, gutter=max(2, size // 128))
     mesh = cardfit.card_mesh(cards, size)
@@ -343,7 +353,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         ctx.report_progress(k / max(1, len(targets)), f"cards: {sm.name}")
         m = card_submesh(asset, sm, options, world, exclude)
         rgba = m.pop("rgba")
-        if options.write_textures and ctx.out_dir is not None:
+        if rgba is not None and options.write_textures and ctx.out_dir is not None:
             name = f"cards_{safe_stem(sm.name, 'cards')}.png"
             ctx.out_dir.mkdir(parents=True, exist_ok=True)
             write_rgba(ctx.out_dir / name, rgba)

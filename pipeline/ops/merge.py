@@ -54,6 +54,8 @@ from pipeline.gltf.asset import (
     TextureRef,
 )
 from pipeline.gltf.extensions import khr_texture_transform as tt
+from pipeline.gltf.extensions.khr_materials import texture_infos
+from pipeline.gltf.references import pinned_materials
 from pipeline.gltf.roles import roles
 from pipeline.gltf.stats import totals
 from pipeline.mesh.prune import prune
@@ -192,10 +194,7 @@ def _ancestors(parents: np.ndarray, i: int) -> list[int]:
 
 def _target_names(asset: Asset, sm: SubMesh, prim: Primitive) -> list[str]:
     """Name of each morph target of ``prim``; unnamed ones get ``<mesh>:target<k>`` so they never merge by accident."""
-    mesh = asset.meshes[sm.mesh]
-    names = list(mesh.target_names or [])
-    label = mesh.name or f"mesh{sm.mesh}"
-    return [names[k] if k < len(names) and names[k] else f"{label}:target{k}" for k in range(len(prim.targets))]
+    return asset.meshes[sm.mesh].target_labels(sm.mesh)[: len(prim.targets)]
 
 
 def _default_weights(asset: Asset, sm: SubMesh, n: int) -> list[float]:
@@ -676,6 +675,7 @@ def build_primitives(
         if atlases:
             atlas, tex = atlases[_atlas_key(key)]
             prim.material = _group_material(asset, key, gparts[0].material, atlas, tex, cache, mesh_name)
+            asset.successors += [(p.material, asset.materials[prim.material]) for p in gparts]
         else:
             prim.material = gparts[0].material_index
         out.append((key, prim, idxs))
@@ -832,6 +832,8 @@ def _add_merged_mesh(asset: Asset, gparts: list[list[Part]], group: list[tuple[t
     if jl is not None:
         node.skin = _merged_skin(asset, jl)
     asset.nodes.append(node)
+    for p in members:  # extensions that name the parts' nodes and meshes follow them here
+        asset.successors += [(asset.nodes[p.sm.node], node), (asset.meshes[p.sm.mesh], asset.meshes[-1])]
     ni = len(asset.nodes) - 1
     if asset.scenes:
         asset.scenes[asset.scene or 0].setdefault("nodes", []).append(ni)
@@ -936,6 +938,7 @@ def retire_merged_nodes(asset: Asset, parts: list[Part]) -> int:
         keep = [pr for k, pr in enumerate(mesh.primitives) if (ni, node.mesh, k) not in merged_keys]
         if keep:
             asset.meshes.append(Mesh(mesh.name, keep, list(mesh.weights) if mesh.weights else None, mesh.target_names, dict(mesh.extras), dict(mesh.extensions)))
+            asset.successors.append((mesh, asset.meshes[-1]))
             node.mesh = len(asset.meshes) - 1
             continue
         node.mesh, node.skin, node.weights = None, None, None
@@ -983,6 +986,28 @@ def _prune_skins(asset: Asset) -> None:
 
 
 # ---------------------------------------------------------------- the op
+def _unpinned(asset: Asset, targets: list[SubMesh], atlas: bool) -> tuple[list[SubMesh], list[dict]]:
+    """The targets merge may take, and ``{"part", "reason"}`` for those it must leave alone.
+
+    A material an extension animates (a VRM expression's colour or UV bind) would, on a
+    shared atlas material, animate every part; textures inside a material extension
+    (KHR_materials_*, MToon) are not re-baked into the atlas, so atlasing would sample
+    them with the wrong UVs.
+    """
+    pinned = pinned_materials(asset)
+    keep, left = [], []
+    for sm in targets:
+        mi = asset.primitive(sm).material
+        mat = asset.materials[mi] if mi is not None else None
+        if mi in pinned:
+            left.append({"part": sm.name, "reason": pinned[mi]})
+        elif atlas and mat is not None and any(True for _ in texture_infos(mat.extensions)):
+            left.append({"part": sm.name, "reason": f"textures in its material's extensions ({', '.join(sorted(mat.extensions))}) are not atlased"})
+        else:
+            keep.append(sm)
+    return keep, left
+
+
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
     """Merge the selected sub-meshes into one draw call per render state.
 
@@ -1004,7 +1029,9 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
         the merged groups, skipped parts, notes, removed nodes and atlas reports.
     """
     before = totals(asset)
+    targets, pinned = _unpinned(asset, targets, options.atlas)
     parts, skipped = classify_parts(asset, targets, options.rigid_attach)
+    skipped = pinned + skipped
     if not parts:
         return {"merged": 0, "skipped": skipped, "draw_calls_before": before["draw_calls"], "draw_calls_after": before["draw_calls"]}
     jl = merged_joints(asset, parts)

@@ -27,6 +27,7 @@ from pipeline.budget.check import resolve as resolve_budget
 from pipeline.errors import InputError
 from pipeline.files import atomic_write, check_output_dir, check_output_file
 from pipeline.gltf import io as gltf_io
+from pipeline.gltf.references import keep_references
 from pipeline.gltf.select import select
 from pipeline.gltf.stats import measure, totals
 from pipeline.ops import load_ops
@@ -115,7 +116,10 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
         with step_progress(f"{i + 1}/{len(rec.steps)} {step.name or step.op}", enabled=progress and not quiet) as cb:
             ctx.progress = cb
             try:
-                metrics = (ops[step.op].run(asset, targets, step, ctx) or {}) if targets else {"note": "nothing matched; not run"}
+                kept: list[str] = []
+                with keep_references(asset, kept):
+                    metrics = (ops[step.op].run(asset, targets, step, ctx) or {}) if targets else {"note": "nothing matched; not run"}
+                warnings += [f"{place}: {w}" for w in kept]
             except OpError as e:
                 raise InputError(src, place, str(e)) from None
         secs = time.perf_counter() - t0

@@ -58,3 +58,33 @@ def test_output_passes_khronos_validator(main_job):
         pytest.skip(f"Khronos glTF validator unavailable: {e}")
     errors = [m for m in rep["messages"] if m["severity"] == 0]
     assert rep["numErrors"] == 0, errors[:5]
+
+
+@pytest.fixture(scope="module")
+def makehuman_job(makehuman_path, tmp_path_factory):
+    """The default recipe, selectors untouched, on the MakeHuman export (validation left out
+    for time: the full run, validation included, is measured in the issue notes)."""
+    out = tmp_path_factory.mktemp("makehuman_default")
+    text = (REPO / "recipes" / "realtime.toml").read_text()
+    text = text[: text.index("[validation]")]
+    lines = [f"input = {json.dumps(str(makehuman_path))}" if ln.startswith("input =") else ln for ln in text.splitlines()]
+    recipe = out / "realtime_on_makehuman.toml"
+    recipe.write_text("\n".join(lines) + "\n")
+    return run_recipe(recipe, out / "out", quiet=True, progress=False)
+
+
+def test_default_recipe_runs_on_makehuman_by_roles(makehuman_job):
+    code, report, _ = makehuman_job
+    matched = {s["name"]: s["matched"] for s in report["steps"]}
+    assert matched["eyelash cards"] == ["Eyelashes.eyelashes01"]
+    assert matched["teeth cards"] == ["Teeth.teeth_base"]
+    assert matched["tongue"] == ["Tongue.tongue01"]
+    assert matched["hair (guarded)"] == ["Hair.ponytail01"]
+    assert matched["head: hidden surface"] == []  # MakeHuman's head is part of its Body
+    assert any("steps[4] (decimate_hidden)" in w for w in report["warnings"])
+    lashes = next(s for s in report["steps"] if s["name"] == "eyelash cards")["metrics"]["submeshes"][0]
+    assert lashes["kept"].startswith("kept:")  # already cards: re-carding would only lose their look
+    failed = [r for r in report["budget"] if not r["ok"]]
+    assert code == 1 and [(r["metric"], r["actual"]) for r in failed] == [("bones", 163)]  # VRChat PC Good allows 150
+    rows = {(r["metric"], r["part"]): r["actual"] for r in report["budget"]}
+    assert rows[("triangles", "teeth")] <= 500 and rows[("draw_calls", None)] <= 3

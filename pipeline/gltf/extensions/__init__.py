@@ -26,6 +26,11 @@ EXTENSION_MODULES = [
     "khr_materials",
     "ext_texture_webp",
     "khr_texture_basisu",
+    "vrmc_vrm",
+    "vrmc_springbone",
+    "vrmc_node_constraint",
+    "vrmc_materials_mtoon",
+    "vrm0",
 ]
 
 
