@@ -440,6 +440,26 @@ def webp_asset(rgba: np.ndarray, unused_first: bool = False):
     return a
 
 
+def ktx2(rgba: np.ndarray, codec: str = "uastc") -> bytes:
+    """KTX2 bytes of a float RGBA image (Basis Universal at its highest quality, one level)."""
+    import alktx2
+
+    px = np.clip(np.rint(rgba * 255), 0, 255).astype(np.uint8)
+    return alktx2.encode_raw_rgba_to_ktx2(px.tobytes(), px.shape[1], px.shape[0], bool((px[..., 3] < 255).any()), codec=codec, quality=100, threads=1)
+
+
+def ktx2_asset(rgba: np.ndarray, unused_first: bool = False, codec: str = "uastc"):
+    """The skinned strip with a KTX2 base colour and no PNG fallback (as gltfpack -tc / glTF-Transform uastc write it)."""
+    a = skinned_strip()
+    if unused_first:
+        a.images.append(Image(ktx2(rgba[::-1], codec), "image/ktx2"))
+    a.images.append(Image(ktx2(rgba, codec), "image/ktx2"))
+    a.textures.append(Texture(source=None, extensions={"KHR_texture_basisu": {"source": len(a.images) - 1}}))
+    a.materials[0].base_color_texture = TextureRef(len(a.textures) - 1)
+    a.extensions_used = a.extensions_required = ["KHR_texture_basisu"]
+    return a
+
+
 def draco_parts(asset) -> tuple[dict, bytes]:
     """``asset`` as a GLB document whose first primitive is Draco-compressed (vertex order kept)."""
     import DracoPy

@@ -26,7 +26,7 @@ platforms' own counters):
 from __future__ import annotations
 
 from pipeline.gltf.asset import Asset, SubMesh
-from pipeline.gltf.extensions import ext_texture_webp
+from pipeline.gltf.extensions import texture_image
 from pipeline.gltf.roles import roles
 
 
@@ -86,7 +86,7 @@ def totals(asset: Asset, subs: list[SubMesh] | None = None) -> dict:
             mats.add(prim.material)
             for ref in asset.materials[prim.material].texture_refs().values():
                 textures.add(ref.index)
-                src = ext_texture_webp.image_of(asset.textures[ref.index])
+                src = texture_image(asset.textures[ref.index])
                 if src is not None:
                     images.add(src)
     tex_bytes = 0

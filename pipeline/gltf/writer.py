@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.gltf import extensions
 from pipeline.gltf.asset import Asset, Material, Mesh, Node, TextureRef
 from pipeline.gltf.reader import COMPONENT_DTYPES
 
@@ -89,17 +90,15 @@ def to_document(asset: Asset) -> tuple[dict, bytes]:
     return _clean(doc), bytes(w.blob)
 
 
-# image formats only an extension enables: an image of one keeps its extension declared
-IMAGE_EXTENSIONS = {"image/webp": "EXT_texture_webp", "image/ktx2": "KHR_texture_basisu"}
-
-
 def _extension_names(doc: dict) -> set[str]:
     """Names of the extension objects the document holds: the output declares what it uses.
 
-    An op that drops the last WebP texture (merging into PNG atlases) must not leave
-    ``EXT_texture_webp`` required by a file that no longer has one.
+    An op that drops the last WebP or KTX2 texture (merging into PNG atlases) must not
+    leave ``EXT_texture_webp`` / ``KHR_texture_basisu`` required by a file that no longer
+    has one; an image of a format only an extension enables keeps it declared.
     """
-    names = {IMAGE_EXTENSIONS[im["mimeType"]] for im in doc.get("images", []) if im.get("mimeType") in IMAGE_EXTENSIONS}
+    by_mime = {e.image_mime: e.names[0] for e in extensions.image_extensions()}
+    names = {by_mime[im["mimeType"]] for im in doc.get("images", []) if im.get("mimeType") in by_mime}
     stack: list = [doc]
     while stack:
         obj = stack.pop()

@@ -8,7 +8,7 @@ they appear.  Joints are never pruned (skins reference them).
 from __future__ import annotations
 
 from pipeline.gltf.asset import Asset
-from pipeline.gltf.extensions import ext_texture_webp
+from pipeline.gltf.extensions import remap_texture_images, texture_images
 from pipeline.gltf.extensions.khr_materials import texture_infos
 
 
@@ -37,7 +37,7 @@ def prune(asset: Asset) -> dict:
         for ref in mat.texture_refs().values():
             ref.index = tex_map[ref.index]
         _remap_ext_textures(mat.extensions, tex_map)
-    used_img = sorted(set().union(*(ext_texture_webp.images_of(t) for t in asset.textures)))
+    used_img = sorted(set().union(*(texture_images(t) for t in asset.textures)))
     img_map = {old: new for new, old in enumerate(used_img)}
     removed["images"] = len(asset.images) - len(used_img)
     asset.images = [asset.images[i] for i in used_img]
@@ -46,7 +46,7 @@ def prune(asset: Asset) -> dict:
     removed["samplers"] = len(asset.samplers) - len(used_smp)
     asset.samplers = [asset.samplers[i] for i in used_smp]
     for t in asset.textures:
-        ext_texture_webp.remap(t, img_map)
+        remap_texture_images(t, img_map)
         if t.source is not None:
             t.source = img_map[t.source]
         if t.sampler is not None:

@@ -27,7 +27,7 @@ from pipeline.anim.skinning import joint_matrices, posed_positions
 from pipeline.files import safe_stem
 from pipeline.gltf.asset import Asset, Material, Primitive, Sampler, SubMesh, Texture, TextureRef
 from pipeline.gltf.asset import Image as AssetImage
-from pipeline.gltf.extensions import ext_texture_webp
+from pipeline.gltf.extensions import texture_image
 from pipeline.gltf.roles import ROLES
 from pipeline.mesh import cardfit
 from pipeline.mesh.prune import prune
@@ -179,7 +179,7 @@ def _bake_source(asset: Asset, prim: Primitive, P: np.ndarray, tris: np.ndarray)
     tex = uv = None
     ref = mat.base_color_texture
     if ref is not None and 0 <= ref.index < len(asset.textures):
-        src = ext_texture_webp.image_of(asset.textures[ref.index])
+        src = texture_image(asset.textures[ref.index])
         if src is not None and 0 <= src < len(asset.images):
             tex = decode_image(asset, src)
             uv = prim.attributes.get(f"TEXCOORD_{ref.tex_coord}")

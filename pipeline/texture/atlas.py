@@ -76,8 +76,8 @@ import xatlas
 from PIL import Image as PILImage
 
 from pipeline.gltf.asset import Asset, Material, TextureRef
-from pipeline.gltf.extensions import ext_texture_webp
 from pipeline.gltf.extensions import khr_texture_transform as tt
+from pipeline.gltf.extensions import texture_image
 from pipeline.texture.images import decode_image, linear_to_srgb, srgb_to_linear
 
 ALIGN = 8
@@ -187,7 +187,7 @@ class _ImageCache:
         self._small: dict[tuple[int, int, int], np.ndarray] = {}
 
     def full(self, tex_index: int) -> np.ndarray | None:
-        src = ext_texture_webp.image_of(self.asset.textures[tex_index])
+        src = texture_image(self.asset.textures[tex_index])
         if src is None:
             return None
         if src not in self._full:
@@ -201,7 +201,7 @@ class _ImageCache:
             return img
         h, w = img.shape[:2]
         nw, nh = max(1, round(w * density)), max(1, round(h * density))
-        key = (ext_texture_webp.image_of(self.asset.textures[tex_index]), nw, nh)
+        key = (texture_image(self.asset.textures[tex_index]), nw, nh)
         if key not in self._small:
             chans = [np.asarray(PILImage.fromarray(img[..., c]).resize((nw, nh), PILImage.BOX)) for c in range(img.shape[2])]
             self._small[key] = np.stack(chans, axis=2).astype(np.float32)
@@ -697,7 +697,7 @@ def _texels_per_uv(asset: Asset, cache: _ImageCache, m: Material, layout_ref: Te
     for ref in m.texture_refs().values():
         if tt.tex_coord(ref) != tt.tex_coord(layout_ref):
             continue
-        src = ext_texture_webp.image_of(asset.textures[ref.index])
+        src = texture_image(asset.textures[ref.index])
         if src is None:
             continue
         w, h = asset.images[src].size()
@@ -1157,7 +1157,7 @@ def _fill_rect(images, ch: _Chart, parts, texel_uv: np.ndarray, rect, asset: Ass
     refs = m.texture_refs()
     for slot, img in images.items():
         ref = refs.get(slot)
-        usable = ref is not None and tt.tex_coord(ref) == tt.tex_coord(lref) and ext_texture_webp.image_of(asset.textures[ref.index]) is not None
+        usable = ref is not None and tt.tex_coord(ref) == tt.tex_coord(lref) and texture_image(asset.textures[ref.index]) is not None
         if not usable:
             img[ry : ry + rh, rx : rx + rw] = _neutral(slot, m)
             continue

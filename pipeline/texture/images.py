@@ -15,6 +15,8 @@ import OpenImageIO as oiio
 from PIL import Image as _PIL
 
 from pipeline.errors import InputError
+from pipeline.gltf.images import KTX2_IDENTIFIER
+from pipeline.texture.ktx2 import decode_ktx2
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
@@ -29,13 +31,14 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
 
 
 def decode_image(asset, index: int) -> np.ndarray:
-    """:func:`decode_rgba` of ``asset.images[index]``; a pixel stream that fails is a located input error.
+    """Pixels of ``asset.images[index]`` (:func:`decode_rgba`, or :func:`decode_ktx2` for KTX2); a pixel stream that fails is a located input error.
 
-    Loading checks image containers (PNG checksums, JPEG headers) but not the compressed
-    pixels, which only ops that use them decode.
+    Loading checks image containers (PNG checksums, JPEG and KTX2 headers) but not the
+    compressed pixels, which only ops that use them decode.
     """
+    data = asset.images[index].data
     try:
-        return decode_rgba(asset.images[index].data)
+        return decode_ktx2(data) if data.startswith(KTX2_IDENTIFIER) else decode_rgba(data)
     except (OSError, SyntaxError, ValueError, _PIL.DecompressionBombError) as e:
         raise InputError(asset.source_path or "asset", f"images[{index}]", f"IMAGE_DATA_INVALID: cannot decode ({type(e).__name__}: {e})") from None
 

@@ -25,6 +25,7 @@ from tests.builders import (
     glb_bytes,
     glb_parts,
     grid,
+    ktx2_asset,
     meshopt_parts,
     pattern,
     skinned_strip,
@@ -238,6 +239,7 @@ def small_seeds() -> tuple[Seed, ...]:
             ("meshopt", glb_bytes(*meshopt_parts(skinned_strip()))),
             ("webp", to_glb_bytes(webp_asset(pattern(8, 4, 1)))),
             ("draco", glb_bytes(*draco_parts(skinned_strip()))),
+            ("ktx2", to_glb_bytes(ktx2_asset(pattern(8, 4, 1), codec="etc1s"))),
         )
     )
 

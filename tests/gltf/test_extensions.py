@@ -28,9 +28,10 @@ def test_every_module_registers_one_extension_and_names_are_unique():
 
 def test_lookup_exact_prefix_and_unknown():
     assert extensions.lookup("KHR_materials_clearcoat") is extensions.lookup("KHR_materials_sheen") is not None
-    assert extensions.lookup("KHR_texture_basisu").read == "refused"
+    assert extensions.lookup("KHR_texture_basisu").read.startswith("carried")
     assert extensions.lookup("VENDOR_thing") is None
-    assert extensions.refused(["KHR_texture_transform", "KHR_texture_basisu"]) == ("KHR_texture_basisu", "KTX2/Basis-compressed texture")
+    assert extensions.refused(["KHR_texture_transform", "KHR_texture_basisu"]) is None  # KTX2 is transcoded now
+    assert [e.image_mime for e in extensions.image_extensions()] == ["image/webp", "image/ktx2"]
     assert extensions.lookup("KHR_draco_mesh_compression").read == "decoded"
     assert extensions.lookup("EXT_meshopt_compression").read == extensions.lookup("KHR_meshopt_compression").read == "decoded"
     assert extensions.refused(["KHR_texture_transform", "VENDOR_thing"]) is None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.gltf import io as gltf_io
-from pipeline.gltf.extensions import ext_texture_webp
+from pipeline.gltf.extensions import texture_image
 from pipeline.gltf.stats import measure
 from pipeline.mesh.prune import prune
 from tests.builders import glb_parts, pattern, quantised, webp_asset
@@ -18,7 +18,7 @@ def test_webp_texture_loads_counts_and_renders(tmp_path):
     path = tmp_path / "w.glb"
     gltf_io.save(webp_asset(tex), path)
     a = gltf_io.load(path)
-    assert a.images[0].mime_type == "image/webp" and ext_texture_webp.image_of(a.textures[0]) == 0
+    assert a.images[0].mime_type == "image/webp" and texture_image(a.textures[0]) == 0
     assert measure(a)["totals"]["texture_bytes"] > 16 * 8 * 4  # counted from the WebP header (was 0)
     plain = gltf_io.load(path)
     plain.materials[0].base_color_texture = None

@@ -89,6 +89,7 @@ REFERENCES = (
     ("accessors", "sparse.indices.bufferView", "bufferViews"), ("accessors", "sparse.values.bufferView", "bufferViews"),
     ("images", "bufferView", "bufferViews"),
     ("textures", "source", "images"), ("textures", "sampler", "samplers"), ("textures", "extensions.EXT_texture_webp.source", "images"),
+    ("textures", "extensions.KHR_texture_basisu.source", "images"),
     ("meshes", "primitives[].indices", "accessors"), ("meshes", "primitives[].material", "materials"),
     ("meshes", "primitives[].attributes{}", "accessors"), ("meshes", "primitives[].targets[]{}", "accessors"),
     ("animations", "samplers[].input", "accessors"), ("animations", "samplers[].output", "accessors"),

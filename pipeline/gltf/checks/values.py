@@ -13,6 +13,7 @@ import io
 import numpy as np
 
 from pipeline.gltf.checks.doc import Doc
+from pipeline.gltf.images import KTX2_IDENTIFIER, ktx2_header
 
 UNIT_VEC3_TOLERANCE = 0.00674  # the validator's unitLengthThresholdVec3
 UNIT_VEC4_TOLERANCE = 0.00769  # the validator's unitLengthThresholdVec4
@@ -129,15 +130,17 @@ def rotations(d: Doc, place: str, q: np.ndarray, cubic: bool) -> None:
         raise d.err(place, "ACCESSOR_ANIMATION_SAMPLER_OUTPUT_NON_NORMALIZED_QUATERNION", f"key {_first(bad)} has length {length[_first(bad)]:.6g}, not 1")
 
 
-IMAGE_SIGNATURES = {"image/png": b"\x89PNG\r\n\x1a\n", "image/jpeg": b"\xff\xd8\xff", "image/webp": b"RIFF", "image/ktx2": b"\xabKTX 20\xbb\r\n\x1a\n"}
+IMAGE_SIGNATURES = {"image/png": b"\x89PNG\r\n\x1a\n", "image/jpeg": b"\xff\xd8\xff", "image/webp": b"RIFF", "image/ktx2": KTX2_IDENTIFIER}
 
 
 def image(d: Doc, place: str, blob: bytes, declared: str | None) -> str:
     """The image's format from its bytes (matching ``declared``), its container intact.
 
-    PNG chunks are read to the end with their checksums and JPEG and WebP headers must
-    parse, so a cut or corrupted embedded image is refused here rather than failing in
-    the renderer; the pixels are decoded only where an op uses them.
+    PNG chunks are read to the end with their checksums, JPEG and WebP headers must
+    parse and a KTX2 container's index must fit its data
+    (:func:`pipeline.gltf.images.ktx2_header`), so a cut or corrupted embedded image is
+    refused here rather than failing in the renderer; the pixels are decoded only where
+    an op uses them.
     """
     found = next((m for m, sig in IMAGE_SIGNATURES.items() if blob.startswith(sig)), None)
     if found == "image/webp" and blob[8:12] != b"WEBP":
@@ -146,7 +149,12 @@ def image(d: Doc, place: str, blob: bytes, declared: str | None) -> str:
         raise d.err(place, "IMAGE_UNRECOGNIZED_FORMAT", f"{len(blob)} bytes that are not PNG, JPEG, WebP or KTX2")
     if declared is not None and declared != found:
         raise d.err(place, "IMAGE_MIME_TYPE_INVALID", f"the data is {found} but mimeType says {declared}")
-    if found != "image/ktx2":
+    if found == "image/ktx2":
+        try:
+            ktx2_header(blob)
+        except ValueError as e:
+            raise d.err(place, "IMAGE_DATA_INVALID", f"{found} data is corrupt ({e})") from None
+    else:
         from PIL import Image as _PIL
 
         try:

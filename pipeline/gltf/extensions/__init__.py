@@ -53,6 +53,11 @@ class Extension:
     refused_as
         For ``read == "refused"``: what the data is, for the message
         (``"meshopt-compressed"``); the reader adds where and what to do.
+    image_mime
+        For a texture extension whose object names an image (``{"source": i}``): that
+        image's MIME type (``"image/webp"``); ``""`` otherwise.  Such an image is the one
+        decoders read (:func:`texture_image`), and an image of this type needs the
+        extension declared.
     """
 
     names: tuple[str, ...]
@@ -60,6 +65,7 @@ class Extension:
     write: str
     remap: str = ""
     refused_as: str = ""
+    image_mime: str = ""
 
     def matches(self, name: str) -> bool:
         return any(name == n or (n.endswith("_") and name.startswith(n)) for n in self.names)
@@ -83,3 +89,41 @@ def refused(names) -> tuple[str, str] | None:
         if ext is not None and ext.read == "refused":
             return n, ext.refused_as
     return None
+
+
+def image_extensions() -> tuple[Extension, ...]:
+    """The texture extensions whose object names an image, in preference order."""
+    return tuple(e for e in registry() if e.image_mime)
+
+
+def _extension_sources(tex) -> list[int]:
+    """Image indices the texture's image extensions name, in preference order."""
+    found = (tex.extensions.get(e.names[0]) for e in image_extensions())
+    return [ext["source"] for ext in found if isinstance(ext, dict) and ext.get("source") is not None]
+
+
+def texture_image(tex) -> int | None:
+    """The image to decode for texture ``tex``: an extension's image first, else the core ``source``.
+
+    Files written by gltfpack ``-tw``/``-tc`` or glTF-Transform's ``webp``/``uastc`` keep
+    the real texture in ``EXT_texture_webp`` / ``KHR_texture_basisu`` and at most a
+    fallback (often none) in ``source``; reading only ``source`` rendered them white.
+    Every image format named here is decoded (:func:`pipeline.texture.images.decode_rgba`).
+    """
+    return next(iter(_extension_sources(tex)), tex.source)
+
+
+def texture_images(tex) -> set[int]:
+    """Every image texture ``tex`` refers to (fallback and extension images), for pruning."""
+    return {i for i in (tex.source, *_extension_sources(tex)) if i is not None}
+
+
+def remap_texture_images(tex, img_map: dict[int, int]) -> None:
+    """Rewrite the image indices in the texture's image extensions after images were dropped or reordered.
+
+    The core ``source`` is the caller's (it remaps it with its own rules).
+    """
+    for e in image_extensions():
+        ext = tex.extensions.get(e.names[0])
+        if isinstance(ext, dict) and ext.get("source") is not None:
+            ext["source"] = img_map[ext["source"]]

@@ -4,38 +4,24 @@ Read: carried in ``Texture.extensions``; the WebP image is the one decoders use 
 decodes WebP), the core ``source`` being only an optional PNG/JPEG fallback.  gltfpack
 ``-tw`` and glTF-Transform's ``webp`` write avatars this way, so reading only the fallback
 (or nothing when there is none) rendered them white and merged them into blank atlases.
-An op that drops or reorders images must remap ``source`` here too (:func:`remap`).
+Which image a texture shows, and the remapping an op that drops or reorders images must
+do, are shared with the other image extensions
+(:func:`pipeline.gltf.extensions.texture_image`, ``texture_images``, ``remap_texture_images``).
 """
 
 from __future__ import annotations
 
-from pipeline.gltf.asset import Texture
-from pipeline.gltf.extensions import Extension
+from pipeline.gltf.extensions import Extension, texture_image
 
 NAME = "EXT_texture_webp"
 EXTENSION = Extension(
     names=(NAME,),
     read="carried in Texture.extensions; its source is the image decoders read",
     write="written back as loaded",
-    remap="the image index in the texture's extension object (remap)",
+    remap="the image index in the texture's extension object (remap_texture_images)",
+    image_mime="image/webp",
 )
 
-
-def image_of(tex: Texture) -> int | None:
-    """The image to decode for ``tex``: the WebP source when there is one, else the core source."""
-    ext = tex.extensions.get(NAME)
-    return ext["source"] if isinstance(ext, dict) and ext.get("source") is not None else tex.source
-
-
-def images_of(tex: Texture) -> set[int]:
-    """Every image ``tex`` refers to (fallback and WebP), for pruning."""
-    ext = tex.extensions.get(NAME)
-    webp = ext.get("source") if isinstance(ext, dict) else None
-    return {i for i in (tex.source, webp) if i is not None}
-
-
-def remap(tex: Texture, img_map: dict[int, int]) -> None:
-    """Rewrite the WebP image index after images were dropped or reordered."""
-    ext = tex.extensions.get(NAME)
-    if isinstance(ext, dict) and ext.get("source") is not None:
-        ext["source"] = img_map[ext["source"]]
+image_of = texture_image
+"""The image any image extension names, else the core source; the renderer's name for it
+(:mod:`pipeline.render.scene` calls it here until it calls ``texture_image`` itself)."""

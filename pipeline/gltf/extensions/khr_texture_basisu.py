@@ -1,16 +1,22 @@
-"""KHR_texture_basisu: KTX2 / Basis Universal textures.
+"""KHR_texture_basisu: a texture whose image is KTX2 / Basis Universal (``extensions.KHR_texture_basisu.source``).
 
-Refused for now: no maintained PyPI package here transcodes KTX2 to pixels, so renders,
-atlases and card bakes could not see the texture (a white or constant texture would be
-a silent loss).  The refusal says what to do instead; texture sizes are still read from
-the KTX2 header (:func:`pipeline.gltf.images.image_size`) for when a decoder lands.
+Read: carried in ``Texture.extensions``; the KTX2 image is the one decoders use, the core
+``source`` being only an optional PNG/JPEG fallback (gltfpack ``-tc`` and glTF-Transform's
+``etc1s``/``uastc`` write none).  KTX2 is transcoded to RGBA8 with ``alktx2`` (Basis
+Universal) after its container is checked (:func:`pipeline.gltf.images.ktx2_header`), so
+renders, atlases and card bakes see the texture rather than a white one.  Ops that merge
+textures write PNG atlases; the writer then drops the extension with the last KTX2 image.
 """
+
+from __future__ import annotations
 
 from pipeline.gltf.extensions import Extension
 
+NAME = "KHR_texture_basisu"
 EXTENSION = Extension(
-    names=("KHR_texture_basisu",),
-    read="refused",
-    write="never written",
-    refused_as="KTX2/Basis-compressed texture",
+    names=(NAME,),
+    read="carried in Texture.extensions; its source is the image decoders read (KTX2 transcoded to RGBA8)",
+    write="written back as loaded",
+    remap="the image index in the texture's extension object (remap_texture_images)",
+    image_mime="image/ktx2",
 )
