@@ -56,6 +56,9 @@ KEYWORDS: dict[str, tuple[str, ...]] = {
     "body": ("body*", "skin*", "torso*", "arm", "arms", "leg", "legs", "hand*", "foot", "feet", "nail*", "alphasurface", "betasurface", "alphajoints", "betajoints"),
 }
 
+WEAK_WORDS = ("skin",)
+"""Name words too vague to decide alone (gltfpack drops mesh names, leaving ``skin`` materials)."""
+
 _WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|[0-9]+")
 _HEAD_JOINT = re.compile(r"(^|[_:.\s])(j_bip_c_)?head$", re.I)
 _NECK_JOINT = re.compile(r"(^|[_:.\s])(j_bip_c_)?neck[0-9]*$", re.I)
@@ -131,17 +134,24 @@ def is_merged(asset: Asset, sm: SubMesh) -> bool:
 
 
 def roles(asset: Asset) -> dict[tuple[int, int, int], Role]:
-    """The role of every sub-mesh, keyed by :attr:`SubMesh.key`."""
+    """The role of every sub-mesh, keyed by :attr:`SubMesh.key`.
+
+    A part known only by a weak word (:data:`WEAK_WORDS`: a ``skin`` material covers the
+    head as often as the hands) is asked of geometry too, which wins when it says head or body.
+    """
     out: dict[tuple[int, int, int], Role] = {}
-    unnamed = []
+    unnamed, weak = [], {}
     for sm in asset.submeshes():
         r = _by_merge(asset, sm) or _by_extras(asset, sm) or _by_name(asset, sm)
-        if r is None:
+        if r is None or r.by.split(": ")[-1] in WEAK_WORDS:
             unnamed.append(sm)
+            weak[sm.key] = r
         else:
             out[sm.key] = r
     if unnamed:
-        out.update(_by_geometry(asset, unnamed))
+        for key, g in _by_geometry(asset, unnamed).items():
+            w = weak.get(key)
+            out[key] = g if w is None or g.role in ("head", "body") else w
     return out
 
 

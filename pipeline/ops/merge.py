@@ -1032,7 +1032,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     targets, pinned = _unpinned(asset, targets, options.atlas)
     parts, skipped = classify_parts(asset, targets, options.rigid_attach)
     skipped = pinned + skipped
-    if not parts:
+    if len(parts) < 2:  # one part alone would only be re-baked into an atlas of its own
         return {"merged": 0, "skipped": skipped, "draw_calls_before": before["draw_calls"], "draw_calls_after": before["draw_calls"]}
     jl = merged_joints(asset, parts)
     notes = attach_rigid_parts(asset, parts, jl)

@@ -28,7 +28,7 @@ import numpy as np
 
 from pipeline.anim.skinning import apply_morphs, joint_matrices, morph_weights_by_name
 from pipeline.gltf.asset import Asset, Material, SubMesh
-from pipeline.gltf.extensions import ext_texture_webp, khr_texture_transform
+from pipeline.gltf.extensions import khr_texture_transform, texture_image
 from pipeline.mesh.tangents import vertex_tangents
 from pipeline.render.backend import pyrender_module
 from pipeline.texture.images import decode_image
@@ -129,7 +129,7 @@ class _MaterialCache:
         if ref is None or ref.index >= len(a.textures):
             return None
         tex = a.textures[ref.index]
-        src = ext_texture_webp.image_of(tex)
+        src = texture_image(tex)
         if src is None:
             return None
         rgba = decode_image(a, src)

@@ -328,8 +328,11 @@ def test_makehuman_teeth_and_lashes(makehuman):
     top = lambda s: np.array(names)[J[s][np.arange(len(J[s])), W[s].argmax(axis=1)]]
     assert (top(slice(0, per)) == "head").mean() > 0.9
     assert (top(slice(per, None)) == "jaw").mean() > 0.9
-    m2 = _run(a, "eyelashes", names=["Eyelashes.eyelashes01"])
-    assert m2["cards"] == 4 and m2["triangles_after"] < 368  # already cards: never more
+    kept = _run(a, "eyelashes", names=["Eyelashes.eyelashes01"])
+    assert kept["cards"] == 0 and kept["triangles_after"] == 368  # already cards: cards would save too little
+    assert kept["submeshes"][0]["kept"].startswith("kept:")
+    m2 = _run(a, "eyelashes", names=["Eyelashes.eyelashes01"], min_saving=0.0)
+    assert m2["cards"] == 4 and m2["triangles_after"] < 368  # asked to anyway: never more
     # other sub-meshes untouched
     assert [s.name for s in a.submeshes()] == [s.name for s in makehuman.submeshes()]
     body = next(s for s in a.submeshes() if s.name == "Body")

@@ -295,15 +295,24 @@ def test_makehuman_renders_match_unmerged(makehuman_path, tmp_path):
     assert not failed, failed
 
 
+def test_one_part_alone_is_not_merged():
+    """Re-baking a single part into an atlas of its own saves no draw call and costs texels."""
+    a = skinned_strip()
+    before = len(a.meshes), len(a.materials), len(a.textures)
+    m = merge.run(a, a.submeshes(), merge.Options(op="merge"), OpContext())
+    assert m["merged"] == 0 and (len(a.meshes), len(a.materials), len(a.textures)) == before
+
+
 def test_partial_selection_keeps_the_rest_of_a_mesh():
     a = skinned_strip()
     q = a.meshes[0].primitives[0].copy()
     q.material = 1
     a.materials.append(Material("second", base_color_factor=(0.1, 0.2, 0.9, 1.0)))
+    a.meshes[0].primitives.insert(0, a.meshes[0].primitives[0].copy())
     a.meshes[0].primitives.append(q)
     subs = a.submeshes()
-    m = merge.run(a, subs[:1], merge.Options(op="merge"), OpContext())
-    assert m["merged"] == 1
+    m = merge.run(a, subs[:2], merge.Options(op="merge"), OpContext())
+    assert m["merged"] == 2
     names = sorted(s.name for s in a.submeshes())
     assert len(names) == 2 and "Merged" in names  # the kept primitive stays on its node
     kept = [s for s in a.submeshes() if s.name != "Merged"][0]
@@ -405,8 +414,9 @@ def test_webp_textures_merge_into_the_atlas_with_their_pixels(tmp_path):
     png = skinned_strip()
     png.materials[0].base_color_texture = TextureRef(add_texture(png, tex))
     a = webp_asset(tex)
-    _run(a)
-    _run(png)
+    for x in (a, png):
+        x.meshes[0].primitives.append(x.meshes[0].primitives[0].copy())  # two parts: one alone is not merged
+        _run(x)
     path = tmp_path / "merged.glb"
     gltf_io.save(a, path)
     b = gltf_io.load(path)

@@ -11,7 +11,7 @@ do, are shared with the other image extensions
 
 from __future__ import annotations
 
-from pipeline.gltf.extensions import Extension, texture_image
+from pipeline.gltf.extensions import Extension
 
 NAME = "EXT_texture_webp"
 EXTENSION = Extension(
@@ -21,7 +21,3 @@ EXTENSION = Extension(
     remap="the image index in the texture's extension object (remap_texture_images)",
     image_mime="image/webp",
 )
-
-image_of = texture_image
-"""The image any image extension names, else the core source; the renderer's name for it
-(:mod:`pipeline.render.scene` calls it here until it calls ``texture_image`` itself)."""
