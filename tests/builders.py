@@ -528,3 +528,102 @@ def quad(material: Material, *, uv=None, normal=(0.0, 0.0, 1.0), tangent=None, i
     a.nodes = [Node(name="Quad", mesh=0)]
     a.scenes = [{"nodes": [0]}]
     return a
+
+
+# ---------------------------------------------------------------- Blender/Cycles cross-check scenes
+def _matte(**kw) -> Material:
+    """Roughness 1, metallic 0: the specular lobes of the two renderers stay out of the way."""
+    return Material(roughness_factor=1.0, metallic_factor=0.0, **kw)
+
+
+def _with_alpha(rgba: np.ndarray, alpha: np.ndarray) -> bytes:
+    out = rgba.copy()
+    out[..., 3] = alpha
+    return encode_png(out)
+
+
+def _alpha_ramp(w: int = 32, h: int = 32) -> np.ndarray:
+    """Alpha rising left to right from 0 to 1: a cutoff shows as a vertical edge, blending as a ramp."""
+    return np.tile((np.arange(w) + 0.5) / w, (h, 1)).astype(np.float32)
+
+
+def _grid_quad(material: Material, nx: int = 4, ny: int = 4) -> Asset:
+    """A unit quad split into a grid (vertex colours and morphs need inner vertices)."""
+    pos, uv, tris = grid(nx, ny, (1.0, 1.0))
+    pos[:, 1] -= 0.5
+    attrs = {"POSITION": pos, "NORMAL": np.tile(np.array([[0, 0, 1]], np.float32), (len(pos), 1)), "TEXCOORD_0": uv}
+    a = Asset(materials=[material], nodes=[Node(name="Quad", mesh=0)], scenes=[{"nodes": [0]}])
+    a.meshes = [Mesh("Quad", [Primitive(attrs, tris.reshape(-1), material=0)])]
+    return a
+
+
+def _vertex_colours(a: Asset, alpha: bool) -> Asset:
+    pos = a.meshes[0].primitives[0].attributes["POSITION"]
+    r, g = pos[:, 0] + 0.5, pos[:, 1] + 0.5
+    cols = [r, g, 1 - r * g] + ([0.25 + 0.75 * r] if alpha else [])
+    a.meshes[0].primitives[0].attributes["COLOR_0"] = np.stack(cols, axis=1).astype(np.float32)
+    return a
+
+
+def _transformed(a: Asset) -> Asset:
+    a.materials[0].base_color_texture.extensions["KHR_texture_transform"] = {"offset": [0.2, -0.1], "rotation": 0.4, "scale": [1.5, 0.8]}
+    a.extensions_used = ["KHR_texture_transform"]
+    return a
+
+
+def _posed_strip() -> Asset:
+    """The skinned strip, textured, its child joint turned 35 degrees in the node rest pose (not the bind pose)."""
+    a = skinned_strip()
+    a.materials[0] = _matte(base_color_texture=TextureRef(add_texture(a, pattern(16, 32, 3))))
+    half = math.radians(35.0) / 2
+    a.nodes[2].rotation = (0.0, 0.0, math.sin(half), math.cos(half))
+    return a
+
+
+def _morphed_quad() -> Asset:
+    """A textured grid quad whose morph (default mesh weight 1) shears its top half sideways."""
+    a = _grid_quad(_matte())
+    a.materials[0].base_color_texture = TextureRef(add_texture(a, pattern(32, 32, 5)))
+    pos = a.meshes[0].primitives[0].attributes["POSITION"]
+    delta = np.zeros_like(pos)
+    delta[:, 0] = np.clip(pos[:, 1], 0, None) * 0.4
+    a.meshes[0].primitives[0].targets = [{"POSITION": delta}]
+    a.meshes[0].weights, a.meshes[0].target_names = [1.0], ["shear"]
+    return a
+
+
+def _tilted_normal_map() -> bytes:
+    """A normal map whose normals lean along +u on the left half and along +v on the right half."""
+    n = np.zeros((16, 16, 4), np.float32)
+    t = math.sin(math.radians(40.0))
+    n[:, :8, :3] = (t, 0.0, math.cos(math.radians(40.0)))
+    n[:, 8:, :3] = (0.0, t, math.cos(math.radians(40.0)))
+    n[..., :3] = n[..., :3] * 0.5 + 0.5
+    n[..., 3] = 1.0
+    return encode_png(n)
+
+
+def crosscheck_scenes() -> dict[str, tuple[Asset, str]]:
+    """``name -> (asset, lighting)`` that the Blender/Cycles cross-check renders (:mod:`pipeline.render.cycles`).
+
+    One material feature each, on matte materials: ``ambient`` lighting for base-colour
+    plumbing, ``sun`` for normal maps.
+    """
+    tex = pattern(32, 32, 1)
+    ramp = _alpha_ramp()
+    grey = (0.7, 0.7, 0.7, 1.0)
+    return {
+        "opaque_texture": (quad(_matte(), image=_with_alpha(tex, 0.3 * ramp)), "ambient"),
+        "mask_cutoff": (quad(_matte(alpha_mode="MASK", alpha_cutoff=0.4, double_sided=True), image=_with_alpha(tex, ramp)), "ambient"),
+        "blend": (quad(_matte(alpha_mode="BLEND"), image=_with_alpha(tex, ramp)), "ambient"),
+        "texture_transform": (_transformed(quad(_matte(), image=encode_png(tex))), "ambient"),
+        "vertex_colours": (_vertex_colours(_grid_quad(_matte(base_color_factor=(0.9, 0.9, 0.9, 1.0))), False), "ambient"),
+        "vertex_alpha_mask": (_vertex_colours(_grid_quad(_matte(alpha_mode="MASK", alpha_cutoff=0.6)), True), "ambient"),
+        "vertex_alpha_blend": (_vertex_colours(_grid_quad(_matte(alpha_mode="BLEND")), True), "ambient"),
+        "emissive": (quad(_matte(base_color_factor=(0.1, 0.1, 0.1, 1.0), emissive_factor=(0.6, 0.3, 0.1)), image=encode_png(tex)), "sun"),
+        "skin_rest_pose": (_posed_strip(), "ambient"),
+        "morph_default_weight": (_morphed_quad(), "ambient"),
+        "normal_map": (quad(_matte(base_color_factor=grey), normal_image=_tilted_normal_map()), "sun"),
+        "normal_map_mirror_u": (quad(_matte(base_color_factor=grey), uv=[[1, 1], [0, 1], [0, 0], [1, 0]], normal_image=_tilted_normal_map()), "sun"),
+        "normal_map_mirror_v": (quad(_matte(base_color_factor=grey), uv=[[0, 0], [1, 0], [1, 1], [0, 1]], normal_image=_tilted_normal_map()), "sun"),
+    }

@@ -55,6 +55,7 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "fuzz_long: the long fuzz run; skipped unless --fuzz-long")
+    config.addinivalue_line("markers", "blender: cross-checks against Blender/Cycles; skipped without a Python with bpy (AVATAR_PIPELINE_BLENDER_PYTHON)")
 
 
 def pytest_collection_modifyitems(config, items):

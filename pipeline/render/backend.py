@@ -10,11 +10,16 @@ Why this module exists
 * pyrender has no alpha test (``MASK`` renders like ``BLEND``), shades the back faces of
   double-sided cards with the front normal, ignores vertex tangents (it tests a
   ``HAS_TANGENTS`` define it never sets, so normal maps always take a right-handed
-  screen-space frame), and allows only 4 lights of a kind.  We keep pyrender but give
-  *our* renderer instance a shader cache that serves a patched ``mesh.frag`` (alpha test
-  for ``MASK``, flipped normals on back faces, the vertex TBN wherever tangents are
-  uploaded) and a depth shader that drops ``MASK``/``BLEND`` primitives from shadow maps,
-  and we raise the light limit.
+  screen-space frame), encodes its output with a 2.2 power although it decodes textures
+  with the sRGB curve (sRGB 20/255 rendered as 27/255 under unit light), scales the
+  diffuse lobe by 0.96 on top of glTF's ``1 - F`` (4 % dark), multiplies
+  ``emissiveFactor`` in twice, and allows only 4 lights of a kind.  The last three were
+  found by the Cycles cross-check (:mod:`pipeline.render.cycles`).  We keep pyrender but
+  give *our* renderer instance a shader cache that serves a patched ``mesh.frag`` (an
+  alpha test of the sampled alpha against the material's cutoff, compiled in; flipped
+  normals on back faces; the vertex TBN wherever tangents are uploaded; the sRGB curve;
+  glTF's diffuse and emissive terms) and a depth shader that drops ``MASK``/``BLEND``
+  primitives from shadow maps, and we raise the light limit.
   The patch is generated from the installed pyrender shader text, so it follows the
   installed version; if the anchors are missing we fail with a clear message.
 """
@@ -50,10 +55,47 @@ def pyrender_module():
 
 _MASK_PATCH = """
 #ifdef ALPHA_MASK
-    if (frag_color.a < 0.5) discard;
+    if (frag_color.a < ALPHA_CUTOFF) discard;
     frag_color.a = 1.0;
 #endif
 """
+
+
+_SRGB_ENCODE = """
+vec3 srgb_encode(vec3 c)
+{
+    c = clamp(c, 0.0, 1.0);
+    return mix(c * 12.92, 1.055 * pow(c, vec3(1.0 / 2.4)) - 0.055, step(vec3(0.0031308), c));
+}
+"""
+
+_REPLACEMENTS = (
+    # back faces of double-sided cards shade with their own side's normal
+    ("vec3 n = normalize(get_normal());", "vec3 n = normalize(gl_FrontFacing ? get_normal() : -get_normal());"),
+    # the vertex shader's tbn exists exactly when tangents are uploaded
+    ("#ifndef HAS_TANGENTS", "#ifndef TANGENT_LOC"),
+    # glTF's BRDF weighs the diffuse lobe by (1 - F) once; pyrender also scaled it by 0.96
+    # first, 4 % darker than the spec and than Cycles under the same light
+    ("base_color.rgb * (1 - min_roughness)", "base_color.rgb"),
+    # encode with the curve textures are decoded with
+    ("pow(color.xyz, vec3(1.0/2.2))", "srgb_encode(color.xyz)"),
+    ("void main()", _SRGB_ENCODE + "void main()"),
+    # ``emissive`` already holds emissiveFactor x texture; pyrender multiplied by the factor twice
+    ("color.xyz += emissive * material.emissive_factor;", "color.xyz += emissive;"),
+)
+
+
+def _patched_mesh_frag(text: str, path: Path) -> str:
+    """pyrender's ``mesh.frag`` with :data:`_REPLACEMENTS` and the ``MASK`` alpha test applied."""
+    anchor_c = "frag_color = clamp("
+    missing = [old for old, _ in _REPLACEMENTS if old not in text] + ([anchor_c] if anchor_c not in text else [])
+    if missing:
+        raise RuntimeError(f"render: unsupported pyrender version: {path} lacks the expected shader lines {missing}")
+    for old, new in _REPLACEMENTS:
+        text = text.replace(old, new, 1)
+    i = text.index(anchor_c)
+    j = text.index(";", i) + 1
+    return text[:j] + _MASK_PATCH + text[j:]
 
 
 def _shader_dir() -> Path:
@@ -62,17 +104,7 @@ def _shader_dir() -> Path:
         return _STATE["shader_dir"]
     pyrender = pyrender_module()
     src = Path(pyrender.__file__).parent / "shaders"
-    text = (src / "mesh.frag").read_text()
-    anchor_n = "vec3 n = normalize(get_normal());"
-    anchor_c = "frag_color = clamp("
-    anchor_t = "#ifndef HAS_TANGENTS"
-    if anchor_n not in text or anchor_c not in text or anchor_t not in text:
-        raise RuntimeError(f"render: unsupported pyrender version: {src / 'mesh.frag'} lacks the expected shader lines")
-    text = text.replace(anchor_n, "vec3 n = normalize(gl_FrontFacing ? get_normal() : -get_normal());")
-    text = text.replace(anchor_t, "#ifndef TANGENT_LOC")  # the vertex shader's tbn exists exactly then
-    i = text.index(anchor_c)
-    j = text.index(";", i) + 1
-    text = text[:j] + _MASK_PATCH + text[j:]
+    text = _patched_mesh_frag((src / "mesh.frag").read_text(), src / "mesh.frag")
     d = Path(tempfile.mkdtemp(prefix="avatar-pipeline-shaders-"))
     atexit.register(shutil.rmtree, d, True)
     (d / "mesh.frag").write_text(text)
@@ -89,13 +121,16 @@ def _install_shader_cache(renderer) -> None:
 
     class _Cache(ShaderProgramCache):
         alpha_mode = "OPAQUE"
+        alpha_cutoff = 0.5
 
         def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
             defines = dict(defines or {})
             if fragment_shader == "mesh.frag":
                 fragment_shader = str(d / "mesh.frag")
                 if self.alpha_mode == "MASK":
+                    # glTF tests factor x texture x vertex alpha, filtered, against the cutoff
                     defines["ALPHA_MASK"] = 1
+                    defines["ALPHA_CUTOFF"] = f"{self.alpha_cutoff:.6f}"
             elif fragment_shader == "mesh_depth.frag" and self.alpha_mode in ("MASK", "BLEND"):
                 fragment_shader = str(d / "mesh_depth_noshadow.frag")
             return super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
@@ -107,6 +142,7 @@ def _install_shader_cache(renderer) -> None:
     def _get_primitive_program(self, primitive, flags, program_flags):
         mat = getattr(primitive, "material", None)
         cache.alpha_mode = getattr(mat, "alphaMode", "OPAQUE") or "OPAQUE"
+        cache.alpha_cutoff = float(getattr(mat, "alphaCutoff", 0.5))
         return original(primitive, flags, program_flags)
 
     renderer._get_primitive_program = types.MethodType(_get_primitive_program, renderer)

@@ -7,10 +7,13 @@ forward renderer can:
 
 * ``OPAQUE``: texture and factor alpha are dropped, because pyrender would otherwise
   sort an opaque mesh with a transparent texture into its blended pass.
-* ``MASK``: the alpha of factor x texture is thresholded at ``alphaCutoff`` into a 0/1
-  texture and the patched shader (:mod:`pipeline.render.backend`) discards below 0.5,
-  so cut-out cards render as an alpha test would, opaque where kept.  Without a texture
-  the whole primitive is kept or dropped by the factor (and vertex-colour) alpha.
+* ``MASK``: factor, texture and vertex-colour alpha go to the patched shader
+  (:mod:`pipeline.render.backend`), which discards where their product, as sampled, is
+  below ``alphaCutoff`` and draws the rest opaque, as glTF specifies.  (Thresholding the
+  texels before sampling moved a cut-out edge by up to half a texel and ignored vertex
+  alpha: a vertex-faded MASK card rendered whole; the Cycles cross-check,
+  :mod:`pipeline.render.cycles`, showed both.)  A factor alpha below the cutoff drops
+  the primitive.
 * ``BLEND``: passed to pyrender's blended pass; meshes are sorted back to front by their
   centroid (each primitive is uploaded around its own centroid for that reason).
 * ``doubleSided``: culling off; the patched shader flips normals on back faces.
@@ -124,7 +127,7 @@ class _MaterialCache:
         self.cache: dict = {}
         self.pyrender = pyrender_module()
 
-    def _texture(self, ref, channels: str, alpha_cutoff: float | None = None, alpha_scale: float = 1.0, metallic_roughness: bool = False):
+    def _texture(self, ref, channels: str, metallic_roughness: bool = False):
         a = self.asset
         if ref is None or ref.index >= len(a.textures):
             return None
@@ -138,8 +141,6 @@ class _MaterialCache:
             # glTF stores roughness in G and metallic in B; pyrender's shader reads them
             # from R and G, so a glTF map would render shiny and metallic unswizzled.
             px = np.ascontiguousarray(px[..., [1, 2, 0, 3]])
-        if alpha_cutoff is not None:
-            px[..., 3] = np.where(rgba[..., 3] * alpha_scale >= alpha_cutoff, 255, 0).astype(np.uint8)
         if channels == "RGB":
             # uploaded as opaque RGBA: GL reads rows 4-byte aligned (GL_UNPACK_ALIGNMENT), so
             # 3-byte texels in rows whose length is not a multiple of 4 (a 2x2 RGB skin
@@ -165,16 +166,11 @@ class _MaterialCache:
         mode = (m.alpha_mode or "OPAQUE").upper()
         factor = list(m.base_color_factor)
         kw = {}
-        if mode == "MASK":
-            if m.base_color_texture is not None:
-                kw["baseColorTexture"] = self._texture(m.base_color_texture, "RGBA", m.alpha_cutoff, factor[3])
-                factor[3] = 1.0
-            else:
-                if factor[3] < m.alpha_cutoff:
-                    self.cache[index] = (None, mode)
-                    return self.cache[index]
-                factor[3] = 1.0
-        elif mode == "BLEND":
+        if mode == "MASK" and factor[3] < m.alpha_cutoff:
+            # texture and vertex alpha are at most 1: nothing of the primitive survives the cutoff
+            self.cache[index] = (None, mode)
+            return self.cache[index]
+        if mode in ("MASK", "BLEND"):
             kw["baseColorTexture"] = self._texture(m.base_color_texture, "RGBA")
         else:
             kw["baseColorTexture"] = self._texture(m.base_color_texture, "RGB")
@@ -288,8 +284,6 @@ def build_scene(
                 col = np.concatenate([col, np.ones((len(col), 1), np.float32)], axis=1)
             if mode == "OPAQUE":
                 col[:, 3] = 1.0
-            elif mode == "MASK":
-                col[:, 3] = 1.0  # the cut-out comes from the thresholded texture/factor
             kw["color_0"] = col
         p = pyrender.Primitive(
             positions=(pos - centre).astype(np.float32),
