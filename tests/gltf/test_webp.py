@@ -50,3 +50,19 @@ def test_a_webp_image_keeps_its_extension_declared_without_a_texture_using_it():
     a.textures[0].extensions = {}
     doc, _ = glb_parts(gltf_io.to_glb_bytes(a))
     assert "EXT_texture_webp" in doc["extensionsUsed"]
+
+
+def test_a_webp_image_without_its_extension_declared_is_refused(tmp_path):
+    """IMAGE_NON_ENABLED_MIME_TYPE, as the Khronos validator: a viewer without EXT_texture_webp cannot show it."""
+    import pytest
+
+    from pipeline.errors import InputError
+    from tests.builders import glb_bytes
+
+    doc, blob = glb_parts(gltf_io.to_glb_bytes(webp_asset(quantised(pattern(8, 8, 7)))))
+    del doc["extensionsUsed"], doc["extensionsRequired"]
+    doc["textures"] = [{"sampler": 0}] if "samplers" in doc else [{}]
+    path = tmp_path / "undeclared.glb"
+    path.write_bytes(glb_bytes(doc, blob))
+    with pytest.raises(InputError, match=r"images\[0\].*IMAGE_NON_ENABLED_MIME_TYPE: image/webp images need EXT_texture_webp"):
+        gltf_io.load(path)

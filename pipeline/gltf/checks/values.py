@@ -13,6 +13,7 @@ import io
 import numpy as np
 
 from pipeline.gltf.checks.doc import Doc
+from pipeline.gltf.extensions import image_extensions
 from pipeline.gltf.images import KTX2_IDENTIFIER, ktx2_header
 
 UNIT_VEC3_TOLERANCE = 0.00674  # the validator's unitLengthThresholdVec3
@@ -136,7 +137,8 @@ IMAGE_SIGNATURES = {"image/png": b"\x89PNG\r\n\x1a\n", "image/jpeg": b"\xff\xd8\
 def image(d: Doc, place: str, blob: bytes, declared: str | None) -> str:
     """The image's format from its bytes (matching ``declared``), its container intact.
 
-    PNG chunks are read to the end with their checksums, JPEG and WebP headers must
+    A WebP or KTX2 image needs its extension declared (a viewer without it cannot show the
+    texture).  PNG chunks are read to the end with their checksums, JPEG and WebP headers must
     parse and a KTX2 container's index must fit its data
     (:func:`pipeline.gltf.images.ktx2_header`), so a cut or corrupted embedded image is
     refused here rather than failing in the renderer; the pixels are decoded only where
@@ -149,6 +151,9 @@ def image(d: Doc, place: str, blob: bytes, declared: str | None) -> str:
         raise d.err(place, "IMAGE_UNRECOGNIZED_FORMAT", f"{len(blob)} bytes that are not PNG, JPEG, WebP or KTX2")
     if declared is not None and declared != found:
         raise d.err(place, "IMAGE_MIME_TYPE_INVALID", f"the data is {found} but mimeType says {declared}")
+    needs = next((e.names[0] for e in image_extensions() if e.image_mime == found), None)
+    if needs is not None and needs not in (d.doc.get("extensionsUsed") or []):
+        raise d.err(place, "IMAGE_NON_ENABLED_MIME_TYPE", f"{found} images need {needs} in extensionsUsed")
     if found == "image/ktx2":
         try:
             ktx2_header(blob)
