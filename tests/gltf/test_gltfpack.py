@@ -72,3 +72,75 @@ def test_packed_makehuman_renders_like_the_source_and_saves_valid(gltfpack, make
         assert validate(out)["numErrors"] == 0
     except ValidatorUnavailable:
         pass
+
+
+def _webp_textures(path: Path, out: Path) -> Path:
+    """The avatar with every texture as lossless WebP and no fallback (gltfpack's npm build cannot write WebP)."""
+    from pipeline.mesh.prune import prune
+    from pipeline.texture.images import decode_rgba
+    from tests.builders import webp
+
+    a = gltf_io.load(path)
+    for t in a.textures:
+        a.images.append(type(a.images[t.source])(webp(decode_rgba(a.images[t.source].data)), "image/webp"))
+        t.source, t.extensions["EXT_texture_webp"] = None, {"source": len(a.images) - 1}
+    a.extensions_used.append("EXT_texture_webp")
+    a.extensions_required.append("EXT_texture_webp")
+    prune(a)
+    gltf_io.save(a, out)
+    return out
+
+
+def _vertex_colours(asset, parts) -> tuple[np.ndarray, np.ndarray]:
+    """World rest positions and the base colour texel under each vertex's UV, over ``parts`` (None: all)."""
+    from pipeline.gltf.extensions import khr_texture_transform as tt
+    from pipeline.gltf.extensions import texture_image
+    from pipeline.render.scene import posed_vertices
+    from pipeline.texture.images import decode_image
+
+    w = asset.world_matrices()
+    pos, col = [], []
+    for sm in asset.submeshes():
+        prim = asset.primitive(sm)
+        mat = asset.material_of(prim)
+        if (parts is not None and sm.name not in parts) or mat is None or mat.base_color_texture is None:
+            continue
+        ref = mat.base_color_texture
+        img = decode_image(asset, texture_image(asset.textures[ref.index]))
+        uv = prim.attributes[f"TEXCOORD_{tt.tex_coord(ref)}"].astype(np.float64) @ tt.matrix(ref)[:2, :2].T + tt.matrix(ref)[:2, 2]
+        h, wd = img.shape[:2]
+        x = np.clip((np.mod(uv[:, 0], 1.0) * wd).astype(int), 0, wd - 1)
+        y = np.clip((np.mod(uv[:, 1], 1.0) * h).astype(int), 0, h - 1)
+        pos.append(posed_vertices(asset, sm, w, None)[0])  # skinned: the node transform does not apply
+        col.append(img[y, x, :3])
+    return np.concatenate(pos), np.concatenate(col)
+
+
+def test_compressed_avatar_runs_the_default_recipe_by_roles(gltfpack, reference_path, tmp_path):
+    """meshopt + quantization + WebP, names stripped by gltfpack: the default recipe finds the
+    parts by role, counts the WebP texture memory, and its atlases hold the source's pixels."""
+    from scipy.spatial import cKDTree
+
+    from pipeline.recipe.runner import run_recipe
+
+    packed = _pack(gltfpack, _webp_textures(reference_path, tmp_path / "webp.glb"), tmp_path / "packed.glb", "-cc")
+    src = gltf_io.load(packed)
+    assert {"EXT_meshopt_compression", "KHR_mesh_quantization", "EXT_texture_webp"} <= set(json.loads(packed.read_bytes()[20 : 20 + int.from_bytes(packed.read_bytes()[12:16], "little")])["extensionsRequired"])
+    recipe = (Path(__file__).resolve().parents[2] / "recipes" / "realtime.toml").read_text()
+    recipe = recipe[: recipe.index("[validation]")].replace('input = "../assets_src/reference_avatar.glb"', f"input = {json.dumps(str(packed))}")
+    (tmp_path / "r.toml").write_text(recipe)
+    code, report, out_dir = run_recipe(tmp_path / "r.toml", tmp_path / "out", quiet=True, progress=False)
+    matched = {s["name"]: s["matched"] for s in report["steps"]}
+    assert [matched[k] for k in ("eyelash cards", "teeth cards", "tongue", "hair (guarded)", "head: hidden surface")] == [["mesh2"], ["mesh4"], ["mesh5"], ["mesh6"], ["mesh0"]]
+    assert code == 0, [r for r in report["budget"] if not r["ok"]]
+    assert report["input"]["texture_bytes"] == measure(gltf_io.load(reference_path))["totals"]["texture_bytes"] > 0
+    out = gltf_io.load(out_dir / "reference_realtime.glb")
+    assert "EXT_texture_webp" not in out.extensions_used  # every texture is now a PNG atlas
+    # every vertex of the parts merged as they were still shows its source texel in the atlas
+    p0, c0 = _vertex_colours(src, {"mesh1", "mesh7", "mesh8", "mesh9"})  # eyes, body, sweater, hands
+    p1, c1 = _vertex_colours(out, None)
+    dist, idx = cKDTree(p1).query(p0)
+    near = dist < 1e-4
+    assert near.mean() > 0.99
+    err = np.abs(c1[idx[near]] - c0[near]).max(axis=1)
+    assert np.median(err) < 0.02 and np.quantile(err, 0.95) < 0.1, (np.median(err), np.quantile(err, 0.95))
