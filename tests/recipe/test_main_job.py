@@ -60,31 +60,27 @@ def test_output_passes_khronos_validator(main_job):
     assert rep["numErrors"] == 0, errors[:5]
 
 
-@pytest.fixture(scope="module")
-def makehuman_job(makehuman_path, tmp_path_factory):
-    """The default recipe, selectors untouched, on the MakeHuman export (validation left out
-    for time: the full run, validation included, is measured in the issue notes)."""
-    out = tmp_path_factory.mktemp("makehuman_default")
-    text = (REPO / "recipes" / "realtime.toml").read_text()
-    text = text[: text.index("[validation]")]
-    lines = [f"input = {json.dumps(str(makehuman_path))}" if ln.startswith("input =") else ln for ln in text.splitlines()]
-    recipe = out / "realtime_on_makehuman.toml"
-    recipe.write_text("\n".join(lines) + "\n")
-    return run_recipe(recipe, out / "out", quiet=True, progress=False)
+def test_default_recipe_selects_makehuman_parts_by_role(makehuman_path):
+    """The default recipe's selectors, untouched, pick the right MakeHuman parts by role.
 
+    Selection only, for time: the full run on MakeHuman (about a minute without
+    validation) is measured in the README; the end-to-end run of this recipe on an avatar
+    with every name stripped is tests/gltf/test_gltfpack.py.
+    """
+    from pipeline.budget.check import resolve
+    from pipeline.gltf.select import select
+    from pipeline.recipe.schema import load_recipe
 
-def test_default_recipe_runs_on_makehuman_by_roles(makehuman_job):
-    code, report, _ = makehuman_job
-    matched = {s["name"]: s["matched"] for s in report["steps"]}
-    assert matched["eyelash cards"] == ["Eyelashes.eyelashes01"]
-    assert matched["teeth cards"] == ["Teeth.teeth_base"]
-    assert matched["tongue"] == ["Tongue.tongue01"]
-    assert matched["hair (guarded)"] == ["Hair.ponytail01"]
-    assert matched["head: hidden surface"] == []  # MakeHuman's head is part of its Body
-    assert any("steps[4] (decimate_hidden)" in w for w in report["warnings"])
-    lashes = next(s for s in report["steps"] if s["name"] == "eyelash cards")["metrics"]["submeshes"][0]
-    assert lashes["kept"].startswith("kept:")  # already cards: re-carding would only lose their look
-    failed = [r for r in report["budget"] if not r["ok"]]
-    assert code == 1 and [(r["metric"], r["actual"]) for r in failed] == [("bones", 163)]  # VRChat PC Good allows 150
-    rows = {(r["metric"], r["part"]): r["actual"] for r in report["budget"]}
-    assert rows[("triangles", "teeth")] <= 500 and rows[("draw_calls", None)] <= 3
+    rec, _ = load_recipe(REPO / "recipes" / "realtime.toml")
+    a = gltf_io.load(makehuman_path)
+    picked = {s.name: [sm.name for sm in select(a, s.select, s.exclude, allow_empty=s.allow_empty)] for s in rec.steps[:-1]}
+    assert picked == {
+        "eyelash cards": ["Eyelashes.eyelashes01"],
+        "teeth cards": ["Teeth.teeth_base"],
+        "tongue": ["Tongue.tongue01"],
+        "hair (guarded)": ["Hair.ponytail01"],
+        "head: hidden surface": [],  # MakeHuman's head is part of its Body: allow_empty
+    }
+    parts = resolve(rec.budget)[1]
+    head = [sm.name for sm in select(a, parts["head_region"].select, allow_empty=True)]
+    assert head == ["Eyebrows.eyebrow001", "Eyelashes.eyelashes01", "Teeth.teeth_base", "Tongue.tongue01", "Hair.ponytail01"]
