@@ -19,6 +19,7 @@ OP_MODULES = [
     "fit_budget",
     "decimate_hidden",
     "cards",
+    "prune_bones",
 ]
 
 

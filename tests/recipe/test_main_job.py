@@ -73,7 +73,7 @@ def test_default_recipe_selects_makehuman_parts_by_role(makehuman_path):
 
     rec, _ = load_recipe(REPO / "recipes" / "realtime.toml")
     a = gltf_io.load(makehuman_path)
-    picked = {s.name: [sm.name for sm in select(a, s.select, s.exclude, allow_empty=s.allow_empty)] for s in rec.steps[:-1]}
+    picked = {s.name: [sm.name for sm in select(a, s.select, s.exclude, allow_empty=s.allow_empty)] for s in rec.steps if s.op not in ("prune_bones", "merge")}
     assert picked == {
         "eyelash cards": ["Eyelashes.eyelashes01"],
         "teeth cards": ["Teeth.teeth_base"],

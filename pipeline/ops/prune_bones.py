@@ -1,0 +1,77 @@
+"""``prune_bones``: take joints that move no vertex out of the skins.
+
+In the spirit of the VRChat avatar optimizers: a joint with no weight costs a bone in
+every platform's count and does nothing.  Joints that something else needs stay: the
+humanoid bones (the animation runtime and VRM clients drive them), VRM spring-bone
+joints and constraint nodes, animated nodes, each skin's skeleton root, and the recipe's
+``keep`` list.  The nodes themselves are never removed, so poses and children are
+unchanged (:mod:`pipeline.mesh.bones`).
+"""
+
+from __future__ import annotations
+
+from fnmatch import fnmatchcase
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from pipeline.anim.skeleton import BoneMapError, resolve_bone_map
+from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.mesh.bones import drop_joints, joint_weights, skinned_meshes
+from pipeline.ops.base import OpContext, StepOptions
+
+NAME = "prune_bones"
+
+
+class Options(StepOptions):
+    """Options of ``prune_bones`` (the selection is not used: skins are pruned whole)."""
+
+    op: Literal["prune_bones"] = Field(description="Remove skin joints that carry no vertex weight.")
+    min_weight: float = Field(0.0, ge=0, description="A joint whose summed weight over all vertices is at most this is unused. Default 0.")
+    keep: list[str] = Field(default_factory=list, description="Globs on joint node names that are always kept.")
+
+
+def _vrm_nodes(asset: Asset) -> set[int]:
+    """Nodes VRM extensions drive: spring-bone joints and centres, colliders, constraint sources and targets."""
+    out: set[int] = set()
+    sb = asset.extensions.get("VRMC_springBone") or {}
+    for s in sb.get("springs") or []:
+        out |= {j.get("node") for j in s.get("joints") or []} | ({s["center"]} if "center" in s else set())
+    out |= {c.get("node") for c in sb.get("colliders") or []}
+    sa = (asset.extensions.get("VRM") or {}).get("secondaryAnimation") or {}
+    for g in sa.get("boneGroups") or []:
+        out |= set(g.get("bones") or [])
+    for i, n in enumerate(asset.nodes):
+        con = (n.extensions.get("VRMC_node_constraint") or {}).get("constraint") or {}
+        if con:
+            out |= {i} | {c.get("source") for c in con.values() if isinstance(c, dict)}
+    return {i for i in out if isinstance(i, int)}
+
+
+def _needed(asset: Asset, options: Options) -> set[int]:
+    try:
+        needed = set(resolve_bone_map(asset)[1].values())
+    except BoneMapError:
+        needed = set()
+    needed |= {c.node for a in asset.animations for c in a.channels}
+    needed |= {s.skeleton for s in asset.skins if s.skeleton is not None}
+    needed |= {i for i, n in enumerate(asset.nodes) if n.name and any(fnmatchcase(n.name, g) for g in options.keep)}
+    return needed | _vrm_nodes(asset)
+
+
+def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
+    needed = _needed(asset, options)
+    removed: list[str] = []
+    skipped: list[dict] = []
+    before = sum(len(s.joints) for s in asset.skins)
+    for si, skin in enumerate(asset.skins):
+        if skinned_meshes(asset, si)[1]:
+            skipped.append({"skin": si, "reason": "a mesh of this skin is also drawn with another skin"})
+            continue
+        drop = joint_weights(asset, si) <= options.min_weight
+        drop &= ~np.isin(np.asarray(skin.joints), list(needed))
+        if drop.any() and not drop.all():
+            removed += [asset.nodes[j].name or f"node{j}" for j, d in zip(skin.joints, drop) if d]
+            drop_joints(asset, si, drop)
+    return {"joints_before": before, "joints_after": sum(len(s.joints) for s in asset.skins), "removed": removed, "skipped": skipped}
