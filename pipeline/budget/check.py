@@ -3,7 +3,9 @@
 Limits are upper bounds on the figures of :mod:`pipeline.gltf.stats` (see there for how
 each is counted).  VRChat counts skinned meshes as mesh nodes with a skin and
 material slots as primitives, which is what ``skinned_meshes`` and
-``material_slots`` are.  Texture memory limits are in MiB (``texture_mb``).
+``material_slots`` are.  Texture memory limits are in MiB (``texture_mb``, uncompressed RGBA8) or, for the VRChat
+presets, in the decimal MB VRChat counts (``vrchat_pc_texture_mb``,
+``vrchat_mobile_texture_mb``: see :mod:`pipeline.gltf.stats`).
 A part limit may also be a fraction of the whole avatar (``triangles_fraction``),
 which is how the paper states its head-region goal (under 30% of all polygons).
 """
@@ -28,6 +30,8 @@ LIMIT_METRICS = (
     "materials",
     "textures",
     "texture_mb",
+    "vrchat_pc_texture_mb",
+    "vrchat_mobile_texture_mb",
     "bones",
     "meshes",
     "skinned_meshes",
@@ -39,8 +43,9 @@ LIMIT_METRICS = (
 )
 
 
-def _vrchat(tri, tex, skinned, meshes, slots, bones) -> dict:
-    return {"triangles": tri, "texture_mb": tex, "skinned_meshes": skinned, "meshes": meshes, "material_slots": slots, "bones": bones}
+def _vrchat(tri, tex, skinned, meshes, slots, bones, platform="pc") -> dict:
+    """A VRChat rank: its texture limit is on the texture memory VRChat itself counts."""
+    return {"triangles": tri, f"vrchat_{platform}_texture_mb": tex, "skinned_meshes": skinned, "meshes": meshes, "material_slots": slots, "bones": bones}
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -48,10 +53,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     "vrchat-pc-good": _vrchat(70000, 75, 2, 8, 8, 150),
     "vrchat-pc-medium": _vrchat(70000, 110, 8, 16, 16, 256),
     "vrchat-pc-poor": _vrchat(70000, 150, 16, 24, 32, 400),
-    "vrchat-mobile-excellent": _vrchat(7500, 10, 1, 1, 1, 75),
-    "vrchat-mobile-good": _vrchat(10000, 18, 1, 1, 1, 90),
-    "vrchat-mobile-medium": _vrchat(15000, 25, 2, 2, 2, 150),
-    "vrchat-mobile-poor": _vrchat(20000, 40, 2, 2, 4, 150),
+    "vrchat-mobile-excellent": _vrchat(7500, 10, 1, 1, 1, 75, "mobile"),
+    "vrchat-mobile-good": _vrchat(10000, 18, 1, 1, 1, 90, "mobile"),
+    "vrchat-mobile-medium": _vrchat(15000, 25, 2, 2, 2, 150, "mobile"),
+    "vrchat-mobile-poor": _vrchat(20000, 40, 2, 2, 4, 150, "mobile"),
     # Ready Player Me: textures <= 2048 px, power of two, <= 4 influences; outfit and hair parts.
     "rpm": {
         "max_texture_size": 2048,
@@ -78,6 +83,8 @@ class Limits(BaseModel):
     materials: int | None = Field(None, ge=0)
     textures: int | None = Field(None, ge=0)
     texture_mb: float | None = Field(None, ge=0, description="Max texture memory in MiB (w*h*4*4/3 per image).")
+    vrchat_pc_texture_mb: float | None = Field(None, ge=0, description="Max texture memory in MB as VRChat PC counts it (DXT1/DXT5/BC5, mips).")
+    vrchat_mobile_texture_mb: float | None = Field(None, ge=0, description="Max texture memory in MB as VRChat Quest counts it (ASTC 6x6, mips).")
     bones: int | None = Field(None, ge=0)
     meshes: int | None = Field(None, ge=0)
     skinned_meshes: int | None = Field(None, ge=0)

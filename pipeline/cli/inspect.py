@@ -36,7 +36,8 @@ def cmd_inspect(args) -> int:
     t = doc["totals"]
     print(
         f"{'TOTAL':<34} {t['triangles']:>10,} {t['vertices']:>9,}  draw calls {t['draw_calls']}, materials {t['materials']}, "
-        f"textures {t['textures']} ({t['texture_mb']:.2f} MiB), bones {t['bones']}, morph targets {t['morph_targets']}"
+        f"textures {t['textures']} ({t['texture_mb']:.2f} MiB; VRChat PC {t['vrchat_pc_texture_mb']:.2f} MB, mobile {t['vrchat_mobile_texture_mb']:.2f} MB), "
+        f"bones {t['bones']}, morph targets {t['morph_targets']}"
     )
     for w in doc.get("warnings", []):
         print(f"warning: {w}")

@@ -56,6 +56,22 @@ def image_size(data: bytes) -> tuple[int, int]:
         return im.size
 
 
+def has_alpha(data: bytes) -> bool:
+    """Whether an image carries an alpha channel (RGBA, grey+alpha, a tRNS key), from its header.
+
+    Platforms compress a texture by it (Unity imports RGB as DXT1 at 4 bits per texel and
+    RGBA as DXT5 at 8), so the platform texture memory needs it; no pixel is decoded.
+    """
+    if data[:12] == KTX2_IDENTIFIER:
+        import alktx2
+
+        return bool(alktx2.inspect_ktx2(bytes(data))["has_alpha"])
+    from PIL import Image as _PIL
+
+    with _PIL.open(io.BytesIO(data)) as im:
+        return im.mode in ("RGBA", "LA", "PA", "La", "RGBa") or "transparency" in im.info
+
+
 def ktx2_header(data: bytes) -> Ktx2Header:
     """The header of a KTX2 image that KHR_texture_basisu allows, its index checked against the data.
 

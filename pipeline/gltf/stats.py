@@ -13,6 +13,9 @@ platforms' own counters):
 * ``texture_bytes``: for each distinct image used, width x height x 4 bytes x 4/3
   (a full mip chain, uncompressed RGBA8, as a GPU holds it); ``texture_mb`` is that
   in MiB (2**20 bytes).
+* ``vrchat_pc_texture_mb`` / ``vrchat_mobile_texture_mb``: the same images as VRChat's
+  SDK counts them, in the formats Unity imports them to (:data:`VRCHAT_BITS`), in
+  decimal MB; the VRChat presets gate on these.
 * ``bones``: distinct joints of the skins used by drawn nodes.
 * ``morph_targets``: distinct morph target names over drawn meshes (unnamed targets
   count by index).
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 from pipeline.gltf.asset import Asset, SubMesh
 from pipeline.gltf.extensions import texture_image
+from pipeline.gltf.images import has_alpha
 from pipeline.gltf.roles import roles
 
 
@@ -56,6 +60,27 @@ def mesh_row(asset: Asset, sm: SubMesh) -> dict:
     }
 
 
+# Bits per texel of the formats Unity imports glTF textures to for VRChat, as the SDK's
+# texture-memory estimate counts them (DESIGN.md: DXT1/BC4 4, DXT5/BC5/BC7 8, RGBA32 32;
+# the mip chain adds 1/3; decimal MB).  PC: RGB -> DXT1 (4), RGBA -> DXT5 (8), normal maps
+# -> BC5 (8).  Mobile (Quest, Android): ASTC 6x6, 128 bits per 36 texels, alpha or not
+# (the block size VRChat's Quest guide recommends; an avatar imported at 4x4 costs 2.25x).
+VRCHAT_BITS = {"pc": {"rgb": 4, "rgba": 8, "normal": 8}, "mobile": {"rgb": 128 / 36, "rgba": 128 / 36, "normal": 128 / 36}}
+
+
+def platform_texture_mb(asset: Asset, images: set[int], normal_maps: set[int]) -> dict[str, float]:
+    """``vrchat_pc_texture_mb`` and ``vrchat_mobile_texture_mb``: texture memory as VRChat counts it."""
+    out = {}
+    for platform, bits in VRCHAT_BITS.items():
+        total = 0.0
+        for i in images:
+            w, h = asset.images[i].size()
+            kind = "normal" if i in normal_maps else ("rgba" if has_alpha(asset.images[i].data) else "rgb")
+            total += w * h * bits[kind] / 8 * 4 / 3
+        out[f"vrchat_{platform}_texture_mb"] = round(total / 1e6, 3)
+    return out
+
+
 def totals(asset: Asset, subs: list[SubMesh] | None = None) -> dict:
     """Totals over ``subs`` (default: everything drawn)."""
     if subs is None:
@@ -64,6 +89,7 @@ def totals(asset: Asset, subs: list[SubMesh] | None = None) -> dict:
     mats: set[int] = set()
     textures: set[int] = set()
     images: set[int] = set()
+    normal_maps: set[int] = set()
     joints: set[int] = set()
     morphs: set[str] = set()
     nodes: set[int] = set()
@@ -84,11 +110,13 @@ def totals(asset: Asset, subs: list[SubMesh] | None = None) -> dict:
             morphs.add(names[k] if k < len(names) else f"{sm.mesh}#{k}")
         if prim.material is not None:
             mats.add(prim.material)
-            for ref in asset.materials[prim.material].texture_refs().values():
+            for slot, ref in asset.materials[prim.material].texture_refs().items():
                 textures.add(ref.index)
                 src = texture_image(asset.textures[ref.index])
                 if src is not None:
                     images.add(src)
+                    if slot == "normalTexture":
+                        normal_maps.add(src)
     tex_bytes = 0
     max_side = 0
     npot = 0
@@ -98,6 +126,7 @@ def totals(asset: Asset, subs: list[SubMesh] | None = None) -> dict:
         max_side = max(max_side, w, h)
         if w & (w - 1) or h & (h - 1):
             npot += 1
+    platform = platform_texture_mb(asset, images, normal_maps)
     return {
         "triangles": tri,
         "vertices": vert,
@@ -106,6 +135,7 @@ def totals(asset: Asset, subs: list[SubMesh] | None = None) -> dict:
         "textures": len(textures),
         "texture_bytes": tex_bytes,
         "texture_mb": round(tex_bytes / 2**20, 3),
+        **platform,
         "bones": len(joints),
         "morph_targets": len(morphs),
         "meshes": len(nodes),

@@ -26,3 +26,35 @@ def test_part_budget_counts_sources_inside_merged_primitives():
     assert rows["triangles_fraction"]["actual"] == pytest.approx(8 / 24, abs=1e-3) and not rows["triangles_fraction"]["ok"]
     with pytest.raises(InputError, match="matches no sub-mesh"):
         check(a, BudgetSpec(parts={"x": {"select": ["Nothing"], "triangles": 1}}))
+
+
+def test_vrchat_presets_count_texture_memory_as_vrchat_does():
+    """DXT1 for RGB (4 bits per texel), DXT5 for RGBA and BC5 for normal maps (8), ASTC 6x6 on
+    Quest (128 bits per 36 texels), each with its mip chain, in decimal MB."""
+    import io
+
+    import numpy as np
+    from PIL import Image as PILImage
+
+    from pipeline.gltf.asset import Image, Texture, TextureRef
+    from pipeline.gltf.stats import totals
+    from tests.builders import add_texture
+
+    a = box_asset(n_boxes=3)
+    rgba = np.full((256, 256, 4), 0.5, np.float32)
+    a.materials[0].base_color_texture = TextureRef(add_texture(a, rgba))  # RGBA PNG
+    buf = io.BytesIO()
+    PILImage.new("RGB", (256, 256), (128, 128, 255)).save(buf, format="PNG")
+    for _ in range(2):  # one colour, one normal map
+        a.images.append(Image(buf.getvalue()))
+        a.textures.append(Texture(source=len(a.images) - 1))
+    a.materials[1].base_color_texture = TextureRef(len(a.textures) - 2)  # RGB colour
+    a.materials[2].normal_texture = TextureRef(len(a.textures) - 1)  # RGB normal map
+    texels = 256 * 256 * 4 / 3
+    t = totals(a)
+    assert t["vrchat_pc_texture_mb"] == round(texels * (8 + 4 + 8) / 8 / 1e6, 3)
+    assert t["vrchat_mobile_texture_mb"] == round(texels * 3 * (128 / 36) / 8 / 1e6, 3)
+    assert t["texture_mb"] == round(3 * texels * 4 / 2**20, 3)  # uncompressed, as before
+    rows = {r["metric"]: r for r in check(a, BudgetSpec(preset="vrchat-mobile-good"))}
+    assert "vrchat_mobile_texture_mb" in rows and "texture_mb" not in rows
+    assert rows["vrchat_mobile_texture_mb"]["limit"] == 18
