@@ -25,8 +25,6 @@ import re
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from pipeline.gltf.asset import Asset, SubMesh
 
@@ -185,6 +183,9 @@ def _rest_points(asset: Asset, sm: SubMesh, world: np.ndarray) -> tuple[np.ndarr
 
 def _shells(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
     """Bounding-box extents of each connected shell of a triangle list."""
+    from scipy.sparse import coo_matrix  # only parts whose names say nothing need it
+    from scipy.sparse.csgraph import connected_components
+
     n = len(points)
     if len(tris) == 0:
         return np.zeros((0, 3))
