@@ -63,13 +63,26 @@ def has_alpha(data: bytes) -> bool:
     RGBA as DXT5 at 8), so the platform texture memory needs it; no pixel is decoded.
     """
     if data[:12] == KTX2_IDENTIFIER:
-        import alktx2
-
-        return bool(alktx2.inspect_ktx2(bytes(data))["has_alpha"])
+        return _ktx2_alpha(data)
     from PIL import Image as _PIL
 
     with _PIL.open(io.BytesIO(data)) as im:
         return im.mode in ("RGBA", "LA", "PA", "La", "RGBa") or "transparency" in im.info
+
+
+def _ktx2_alpha(data: bytes) -> bool:
+    """Alpha from the KTX2 data format descriptor's channels, without the transcoder (which
+    fails on corrupt payloads): ETC1S has an AAA sample (15), UASTC says RGBA (3) or RRRG (5).
+    A descriptor too short to tell counts as alpha, the dearer format."""
+    if len(data) < 56:
+        return True
+    off, length = struct.unpack_from("<II", data, 48)
+    if length < 44 or off + length > len(data):
+        return True
+    block = struct.unpack_from("<H", data, off + 10)[0]
+    model = data[off + 12]
+    channels = [data[off + 4 + 24 + 16 * k + 3] & 0x0F for k in range(max(0, (min(block, length - 4) - 24) // 16))]
+    return 15 in channels if model == 163 else bool({3, 5} & set(channels))
 
 
 def ktx2_header(data: bytes) -> Ktx2Header:

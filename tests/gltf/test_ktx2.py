@@ -143,3 +143,17 @@ def test_ktx2_output_is_valid(source, tmp_path):
         pytest.skip(f"Khronos glTF validator unavailable: {e}")
     rep = validate(_saved(ktx2_asset(source), tmp_path))
     assert rep["numErrors"] == 0, [m for m in rep["messages"] if m["severity"] == 0]
+
+
+@pytest.mark.parametrize("codec", ["uastc", "etc1s"])
+def test_alpha_is_read_from_the_descriptor_without_the_transcoder(codec):
+    """Platform texture memory needs alpha; the transcoder fails on corrupt payloads, the descriptor does not."""
+    from pipeline.gltf.images import has_alpha
+    from tests.builders import ktx2
+
+    rgba = np.full((16, 16, 4), 0.5, np.float32)
+    opaque = ktx2(np.concatenate([rgba[..., :3], np.ones((16, 16, 1), np.float32)], axis=2), codec)
+    assert not has_alpha(opaque) and has_alpha(ktx2(rgba, codec))
+    broken = bytearray(opaque)
+    broken[-64:] = bytes(64)  # payload gone, header and descriptor intact
+    assert has_alpha(bytes(broken)) is False
