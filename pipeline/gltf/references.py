@@ -108,6 +108,14 @@ def pinned_materials(asset: Asset) -> dict[int, str]:
     return out
 
 
+def driven_nodes(asset: Asset) -> set[int]:
+    """Nodes an extension moves at run time (VRM spring bones, constraints): never unused joints."""
+    out: set[int] = set()
+    for hook in _hooks("driven_nodes"):
+        out |= hook(asset)
+    return out
+
+
 def _maps(asset: Asset, before: dict[str, list]) -> Maps:
     succ = asset.successors
     mats = _index_map(before["materials"], asset.materials, succ)

@@ -60,7 +60,9 @@ WEAK_WORDS = ("skin",)
 _WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|[0-9]+")
 _HEAD_JOINT = re.compile(r"(^|[_:.\s])(j_bip_c_)?head$", re.I)
 _NECK_JOINT = re.compile(r"(^|[_:.\s])(j_bip_c_)?neck[0-9]*$", re.I)
-_EYE_JOINT = re.compile(r"^(j_adj_[lr]_faceeye|(left|right)[_ ]?eye|eye[._ -]?[lr]|[lr][._ -]?eye|eye[_ ]?(left|right))$", re.I)
+LEFT_EYE_JOINT = re.compile(r"^(j_adj_l_faceeye|lefteye|left_eye|eye[._ -]?l|l[._ -]?eye|eyeleft|eye_left)$", re.I)
+"""Left eye joint names: VRM/RPM ``leftEye``/``LeftEye``, MakeHuman ``eye.L``, VRoid ``J_Adj_L_FaceEye``."""
+RIGHT_EYE_JOINT = re.compile(r"^(j_adj_r_faceeye|righteye|right_eye|eye[._ -]?r|r[._ -]?eye|eyeright|eye_right)$", re.I)
 
 
 @dataclass(frozen=True)
@@ -200,18 +202,21 @@ def _shells(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return np.maximum.reduceat(pts, starts) - np.minimum.reduceat(pts, starts)
 
 
-def _part(asset: Asset, sm: SubMesh, world: np.ndarray) -> _Part:
+def _part(asset: Asset, sm: SubMesh, world: np.ndarray, classify: bool) -> _Part:
+    """A part's bounds; its shells and joint role too when ``classify`` (the figure needs
+    only the bounds of the parts already named)."""
     pts, dom = _rest_points(asset, sm, world)
     tris = asset.primitive(sm).triangles()
     used = pts[np.unique(tris)] if len(tris) else pts
     if len(used) == 0:
         used = np.zeros((1, 3))
     joint_role = None
-    if dom is not None and len(dom):
+    if classify and dom is not None and len(dom):
         node = np.bincount(dom).argmax()
         hit = role_of_name(asset.nodes[node].name or "")
         joint_role = hit[0] if hit else None
-    return _Part(sm, used.min(0), used.max(0), _shells(pts, tris), joint_role)
+    shells = _shells(pts, tris) if classify else np.zeros((0, 3))
+    return _Part(sm, used.min(0), used.max(0), shells, joint_role)
 
 
 @dataclass
@@ -246,7 +251,7 @@ def _figure(asset: Asset, world: np.ndarray, parts: list[_Part]) -> _Figure:
     neck = _joint_y(asset, world, _NECK_JOINT, min)
     head = _joint_y(asset, world, _HEAD_JOINT, min)
     floor = neck if neck is not None else (head - 0.05 * h if head is not None else top - 0.16 * h)
-    eyes = [i for i, n in enumerate(asset.nodes) if n.name and _EYE_JOINT.search(n.name)]
+    eyes = [i for i, n in enumerate(asset.nodes) if n.name and (LEFT_EYE_JOINT.match(n.name) or RIGHT_EYE_JOINT.match(n.name))]
     if len(eyes) >= 2:
         pos = np.array([world[i][:3, 3] for i in eyes])
         eye_y, eye_r = float(pos[:, 1].mean()), float(np.ptp(pos[:, 0])) / 4
@@ -286,12 +291,11 @@ def _in_head(p: _Part, fig: _Figure) -> bool:
 def _by_geometry(asset: Asset, subs: list[SubMesh]) -> dict[tuple[int, int, int], Role]:
     """Roles of unnamed parts from their place on the figure and the shape of their shells."""
     world = asset.world_matrices()
-    every = asset.submeshes()
-    parts = [_part(asset, sm, world) for sm in every]
+    wanted = {sm.key for sm in subs}
+    parts = [_part(asset, sm, world, sm.key in wanted) for sm in asset.submeshes()]
     fig = _figure(asset, world, parts)
     tall = [p for p in parts if p.hi[1] - p.lo[1] >= 0.4 * fig.height]
     body = max(tall, key=lambda p: float(p.hi[1]), default=None)
-    wanted = {sm.key for sm in subs}
     out = {}
     for p in parts:
         if p.sm.key not in wanted:

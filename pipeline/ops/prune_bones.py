@@ -18,6 +18,7 @@ from pydantic import Field
 
 from pipeline.anim.skeleton import BoneMapError, resolve_bone_map
 from pipeline.gltf.asset import Asset, SubMesh
+from pipeline.gltf.references import driven_nodes
 from pipeline.mesh.bones import drop_joints, joint_weights, skinned_meshes
 from pipeline.ops.base import OpContext, StepOptions
 
@@ -32,23 +33,6 @@ class Options(StepOptions):
     keep: list[str] = Field(default_factory=list, description="Globs on joint node names that are always kept.")
 
 
-def _vrm_nodes(asset: Asset) -> set[int]:
-    """Nodes VRM extensions drive: spring-bone joints and centres, colliders, constraint sources and targets."""
-    out: set[int] = set()
-    sb = asset.extensions.get("VRMC_springBone") or {}
-    for s in sb.get("springs") or []:
-        out |= {j.get("node") for j in s.get("joints") or []} | ({s["center"]} if "center" in s else set())
-    out |= {c.get("node") for c in sb.get("colliders") or []}
-    sa = (asset.extensions.get("VRM") or {}).get("secondaryAnimation") or {}
-    for g in sa.get("boneGroups") or []:
-        out |= set(g.get("bones") or [])
-    for i, n in enumerate(asset.nodes):
-        con = (n.extensions.get("VRMC_node_constraint") or {}).get("constraint") or {}
-        if con:
-            out |= {i} | {c.get("source") for c in con.values() if isinstance(c, dict)}
-    return {i for i in out if isinstance(i, int)}
-
-
 def _needed(asset: Asset, options: Options) -> set[int]:
     try:
         needed = set(resolve_bone_map(asset)[1].values())
@@ -57,7 +41,7 @@ def _needed(asset: Asset, options: Options) -> set[int]:
     needed |= {c.node for a in asset.animations for c in a.channels}
     needed |= {s.skeleton for s in asset.skins if s.skeleton is not None}
     needed |= {i for i, n in enumerate(asset.nodes) if n.name and any(fnmatchcase(n.name, g) for g in options.keep)}
-    return needed | _vrm_nodes(asset)
+    return needed | driven_nodes(asset)
 
 
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.gltf.asset import Asset
-from pipeline.gltf.roles import roles
+from pipeline.gltf.roles import LEFT_EYE_JOINT, RIGHT_EYE_JOINT, roles
 from pipeline.render.scene import posed_vertices
 
 VIEWS = ("face", "upper_body", "profile_left", "profile_right", "back", "three_quarter", "full")
@@ -42,8 +42,6 @@ SUPERSAMPLE = 2
 """Supersampling of the ``render`` command and of ``[validation]``: render at ``size x 2``
 and box-filter down, so edges are anti-aliased and a diff does not score jaggies."""
 
-_LEFT_EYE = re.compile(r"^(j_adj_l_faceeye|lefteye|left_eye|eye[._ -]?l|l[._ -]?eye|eyeleft|eye_left)$", re.I)
-_RIGHT_EYE = re.compile(r"^(j_adj_r_faceeye|righteye|right_eye|eye[._ -]?r|r[._ -]?eye|eyeright|eye_right)$", re.I)
 _HEAD = re.compile(r"^(j_bip_c_head|head)$", re.I)
 
 
@@ -164,7 +162,7 @@ def _joints_on_eyes(el: np.ndarray, er: np.ndarray, geo: tuple[np.ndarray, np.nd
 def _find_eyes(asset: Asset, world: np.ndarray, eye_pts: np.ndarray | None):
     """``(left, right, source)``: eye joints when they sit on the eyes, else the eye parts, else None."""
     geo = _eyes_from_geometry(eye_pts)
-    li, ri = _named_nodes(asset, _LEFT_EYE), _named_nodes(asset, _RIGHT_EYE)
+    li, ri = _named_nodes(asset, LEFT_EYE_JOINT), _named_nodes(asset, RIGHT_EYE_JOINT)
     if li and ri:
         el, er = world[li[0]][:3, 3].copy(), world[ri[0]][:3, 3].copy()
         if _joints_on_eyes(el, er, geo):

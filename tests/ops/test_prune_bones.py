@@ -54,8 +54,12 @@ def test_needed_joints_stay(makehuman):
     from pipeline.gltf.asset import Animation, AnimationChannel, AnimationSampler
 
     a.animations.append(Animation("wiggle", [AnimationChannel(0, toe, "rotation")], [AnimationSampler(np.array([0.0, 1.0], np.float32), np.zeros(8, np.float32))]))
+    spring, constrained = (a.skins[0].joints[names.index(n)] for n in ("toe3-1.L", "toe4-1.L"))
+    a.extensions["VRMC_springBone"] = {"specVersion": "1.0", "springs": [{"joints": [{"node": spring}]}]}
+    a.nodes[constrained].extensions["VRMC_node_constraint"] = {"constraint": {"rotation": {"source": spring}}}
     m = _run(a, keep=["special0*"])
     assert "toe2-1.L" not in m["removed"]  # animated
+    assert "toe3-1.L" not in m["removed"] and "toe4-1.L" not in m["removed"]  # VRM spring bone, constraint
     assert not any(n.startswith("special0") for n in m["removed"])  # kept by the recipe
     assert "toe1-1.L" in m["removed"]
 

@@ -45,6 +45,16 @@ def pinned_materials(asset: Asset) -> dict[int, str]:
     return out
 
 
+def driven_nodes(asset: Asset) -> set[int]:
+    """Nodes the secondary animation (spring bones) moves."""
+    vrm = asset.extensions.get(NAME)
+    sa = (vrm.get("secondaryAnimation") or {}) if isinstance(vrm, dict) else {}
+    out: set = set()
+    for g in sa.get("boneGroups") or []:
+        out |= set(g.get("bones") or [])
+    return {i for i in out if isinstance(i, int)}
+
+
 def _node(maps, i, where: str, warn):
     new = maps.node(i) if isinstance(i, int) else None
     if new is None:

@@ -18,6 +18,17 @@ EXTENSION = Extension(
 )
 
 
+def driven_nodes(asset: Asset) -> set[int]:
+    """Constrained nodes and their sources."""
+    out: set = set()
+    for i, node in enumerate(asset.nodes):
+        ext = node.extensions.get(NAME)
+        con = ext.get("constraint") if isinstance(ext, dict) else None
+        if isinstance(con, dict) and con:
+            out |= {i} | {c.get("source") for c in con.values() if isinstance(c, dict)}
+    return {i for i in out if isinstance(i, int)}
+
+
 def remap_references(asset: Asset, maps, warn) -> None:
     """Follow each constraint's source node; a constraint whose source is gone is dropped."""
     for ni, node in enumerate(asset.nodes):

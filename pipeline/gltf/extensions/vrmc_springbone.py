@@ -19,6 +19,18 @@ EXTENSION = Extension(
 )
 
 
+def driven_nodes(asset: Asset) -> set[int]:
+    """Nodes the springs move or collide with: an op must not strip them as unused joints."""
+    sb = asset.extensions.get(NAME)
+    if not isinstance(sb, dict):
+        return set()
+    out: set = set()
+    for s in sb.get("springs") or []:
+        out |= {j.get("node") for j in s.get("joints") or []} | {s.get("center")}
+    out |= {c.get("node") for c in sb.get("colliders") or []}
+    return {i for i in out if isinstance(i, int)}
+
+
 def remap_references(asset: Asset, maps, warn) -> None:
     """Follow every node index of the springs and colliders."""
     sb = asset.extensions.get(NAME)
