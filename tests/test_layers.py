@@ -19,7 +19,7 @@ LAYERS = [
     {"anim", "budget"},
     {"mesh"},
     {"texture"},
-    {"render", "reference"},
+    {"render", "reference", "client"},
     {"ops"},
     {"recipe"},
     {"cli"},

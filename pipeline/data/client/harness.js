@@ -1,0 +1,88 @@
+// window.harness: what pipeline.client.browser.Browser.call() reaches.  One renderer and canvas
+// per tab (size from ?w=&h=); models are kept by name so frames can alternate between them.
+import * as C from 'avatar-client/avatar_client.js';
+
+const q = new URLSearchParams(location.search);
+const W = +(q.get('w') || 512), H = +(q.get('h') || 512);
+const canvas = document.createElement('canvas');
+canvas.style.width = W + 'px';
+canvas.style.height = H + 'px';
+document.body.append(canvas);
+const renderer = C.makeRenderer(canvas, W, H);
+const loader = C.makeLoader(renderer, window.AP_ASSETS);
+const models = {};
+
+function draw(m) {
+  renderer.render(m.stage.scene, m.stage.camera);
+  C.syncFrame(renderer);
+  return { calls: renderer.info.render.calls, triangles: renderer.info.render.triangles };
+}
+
+async function bytesOf(url) {
+  const r = await fetch(url);
+  if (!r.ok) throw new Error(`${url}: HTTP ${r.status}`);
+  return r.arrayBuffer();
+}
+
+window.harness = {
+  // Fetch a GLB (not timed), then parse it and draw its first frame (timed: decode, shader
+  // compile, texture upload up to a finished frame).  Also what three.js drew and what it holds.
+  async load({ name, url }) {
+    const buf = await bytesOf(url);
+    const t0 = performance.now();
+    const gltf = await C.parseGLB(loader, buf);
+    const t1 = performance.now();
+    const m = { gltf, stage: C.makeStage(gltf, W / H), bones: C.waveBones(gltf) };
+    const drawn = draw(m);
+    const t2 = performance.now();
+    models[name] = m;
+    return { ...drawn, load_ms: t1 - t0, first_frame_ms: t2 - t0, programs: renderer.info.programs.length,
+      wave_bones: m.bones.length, ...C.describe(gltf) };
+  },
+
+  render({ name, t }) {
+    const m = models[name];
+    if (t !== undefined) C.wave(m.bones, t);
+    const t0 = performance.now();
+    const drawn = draw(m);
+    return { ...drawn, ms: performance.now() - t0 };
+  },
+
+  // Pixels that change when the skeleton moves: proof that skinning runs in the client.
+  poseDiff({ name, t = 1.0 }) {
+    const m = models[name];
+    m.bones.forEach(({ bone, rest }) => bone.quaternion.copy(rest));
+    draw(m);
+    const a = C.readPixels(renderer);
+    C.wave(m.bones, t);
+    draw(m);
+    const b = C.readPixels(renderer);
+    m.bones.forEach(({ bone, rest }) => bone.quaternion.copy(rest));
+    let changed = 0, covered = 0;
+    const bg = [a[0], a[1], a[2]];
+    for (let i = 0; i < a.length; i += 4) {
+      if (Math.abs(a[i] - b[i]) + Math.abs(a[i + 1] - b[i + 1]) + Math.abs(a[i + 2] - b[i + 2]) > 24) changed++;
+      if (Math.abs(a[i] - bg[0]) + Math.abs(a[i + 1] - bg[1]) + Math.abs(a[i + 2] - bg[2]) > 24) covered++;
+    }
+    return { changed_px: changed, covered_px: covered, total_px: a.length / 4, bones: m.bones.length };
+  },
+
+  // Frame times (ms) alternating between models frame by frame, so load and heat on a shared
+  // machine fall on every model alike.  animate: the wave moves the bones before each frame.
+  frames({ names, rounds = 30, warmup = 3, animate = false }) {
+    const out = Object.fromEntries(names.map((n) => [n, []]));
+    for (let r = -warmup; r < rounds; r++) {
+      for (const n of names) {
+        const m = models[n];
+        if (animate) C.wave(m.bones, r / 30);
+        const t0 = performance.now();
+        draw(m);
+        if (r >= 0) out[n].push(performance.now() - t0);
+      }
+    }
+    return out;
+  },
+
+  describe({ name }) { return C.describe(models[name].gltf); },
+};
+window.harnessReady = true;
