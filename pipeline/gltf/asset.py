@@ -267,6 +267,9 @@ class Asset:
     # (old, new) nodes, meshes or materials an op merged into new ones: extensions that
     # reference the old ones by index follow them (pipeline.gltf.extensions.keep_references)
     successors: list[tuple[Any, Any]] = field(default_factory=list)
+    # (mesh, new index of each of its old morph targets, -1 when removed) for meshes an op
+    # took targets from: extensions that reference targets by index follow them
+    morph_remaps: list[tuple[Any, list[int]]] = field(default_factory=list)
 
     # ----------------------------------------------------------------- traversal
     def root_nodes(self) -> list[int]:

@@ -6,7 +6,7 @@ and re-order those objects, so after an op every such index could name the wrong
 thing.  Rather than teach every op every extension, :func:`keep_references` notes which
 objects sat at which index before an op and, after it, finds each object again by
 identity (or the objects it was merged into, recorded by the op in
-``Asset.successors``) and hands the old -> new index maps to every extension module
+``Asset.successors``; morph targets it removed from a mesh, in ``Asset.morph_remaps``) and hands the old -> new index maps to every extension module
 that defines ``remap_references(asset, maps, warn)``.  What an extension cannot keep (a bind on a
 part that is gone) is dropped through ``warn``, never silently.
 """
@@ -36,6 +36,7 @@ class Maps:
     old_names: list[list[str]]  # morph target labels of each old mesh (Mesh.target_labels)
     old_node_mesh: list[int | None]
     new_asset: Asset
+    morphs: dict[int, list[int]]  # old mesh -> new index of each old target (-1: removed), for meshes an op pruned
 
     def node(self, i: int) -> int | None:
         """The node ``i`` now is (itself when it survives, else the first it was merged into)."""
@@ -43,10 +44,14 @@ class Maps:
         return new[0] if new else None
 
     def _morph_in(self, old_mesh: int, k: int, new_mesh: int) -> int | None:
-        """Target ``k`` of old mesh ``old_mesh`` in new mesh ``new_mesh``: the same index in the
-        same mesh object, else by label (merged meshes keep the parts' target labels)."""
+        """Target ``k`` of old mesh ``old_mesh`` in new mesh ``new_mesh``: in the same mesh
+        object the same index (or where pruning moved it), else by label (merged meshes keep
+        the parts' target labels)."""
         if self.new_asset.meshes[new_mesh] is self.old_meshes[old_mesh]:
-            return k
+            remap = self.morphs.get(old_mesh)
+            if remap is None:
+                return k
+            return remap[k] if 0 <= k < len(remap) and remap[k] >= 0 else None
         names, target = self.old_names[old_mesh], self.new_asset.meshes[new_mesh].target_labels(new_mesh)
         return target.index(names[k]) if k < len(names) and names[k] in target else None
 
@@ -116,8 +121,18 @@ def driven_nodes(asset: Asset) -> set[int]:
     return out
 
 
+def referenced_morphs(asset: Asset) -> dict[tuple[int, int], str]:
+    """``(mesh, target)`` pairs an extension addresses (VRM expression binds), with why:
+    removing such a target would break the expression."""
+    out: dict[tuple[int, int], str] = {}
+    for hook in _hooks("referenced_morphs"):
+        out.update(hook(asset))
+    return out
+
+
 def _maps(asset: Asset, before: dict[str, list]) -> Maps:
     succ = asset.successors
+    where = {id(m): i for i, m in enumerate(before["meshes"])}
     mats = _index_map(before["materials"], asset.materials, succ)
     shared = {i for i, new in mats.items() if new and asset.materials[new[0]] is not before["materials"][i]}
     return Maps(
@@ -130,11 +145,12 @@ def _maps(asset: Asset, before: dict[str, list]) -> Maps:
         old_names=before["names"],
         old_node_mesh=before["node_mesh"],
         new_asset=asset,
+        morphs={where[id(m)]: list(remap) for m, remap in asset.morph_remaps if id(m) in where},
     )
 
 
 def _unchanged(asset: Asset, before: dict[str, list]) -> bool:
-    if asset.successors or before["node_mesh"] != [n.mesh for n in asset.nodes]:
+    if asset.successors or asset.morph_remaps or before["node_mesh"] != [n.mesh for n in asset.nodes]:
         return False
     for key in ("nodes", "meshes", "materials", "textures"):
         now = getattr(asset, key)
@@ -163,6 +179,7 @@ def keep_references(asset: Asset, warnings: list[str] | None = None) -> Iterator
         "node_mesh": [n.mesh for n in asset.nodes],
     }
     asset.successors = []
+    asset.morph_remaps = []
     yield
     if not _unchanged(asset, before):
         maps = _maps(asset, before)
@@ -170,3 +187,4 @@ def keep_references(asset: Asset, warnings: list[str] | None = None) -> Iterator
         for remap in _hooks("remap_references"):
             remap(asset, maps, sink)
     asset.successors = []
+    asset.morph_remaps = []

@@ -20,6 +20,8 @@ OP_MODULES = [
     "decimate_hidden",
     "cards",
     "prune_bones",
+    "merge_bones",
+    "prune_morphs",
 ]
 
 

@@ -23,6 +23,8 @@ from pipeline.mesh.bones import drop_joints, joint_weights, skinned_meshes
 from pipeline.ops.base import OpContext, StepOptions
 
 NAME = "prune_bones"
+#: VRM humanoid bones the runtime never drives, kept as humanoid by their VRM names
+VRM_ONLY_BONES = ("leftToes", "rightToes")
 
 
 class Options(StepOptions):
@@ -33,19 +35,21 @@ class Options(StepOptions):
     keep: list[str] = Field(default_factory=list, description="Globs on joint node names that are always kept.")
 
 
-def _needed(asset: Asset, options: Options) -> set[int]:
+def needed_joints(asset: Asset, keep: list[str]) -> set[int]:
+    """Nodes that must stay joints: humanoid bones the runtime drives (fingers, eyes and jaw
+    included), animated nodes, skeleton roots, VRM spring/constraint nodes, ``keep`` globs."""
     try:
         needed = set(resolve_bone_map(asset)[1].values())
     except BoneMapError:
         needed = set()
     needed |= {c.node for a in asset.animations for c in a.channels}
     needed |= {s.skeleton for s in asset.skins if s.skeleton is not None}
-    needed |= {i for i, n in enumerate(asset.nodes) if n.name and any(fnmatchcase(n.name, g) for g in options.keep)}
+    needed |= {i for i, n in enumerate(asset.nodes) if n.name and (n.name in VRM_ONLY_BONES or any(fnmatchcase(n.name, g) for g in keep))}
     return needed | driven_nodes(asset)
 
 
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    needed = _needed(asset, options)
+    needed = needed_joints(asset, options.keep)
     removed: list[str] = []
     skipped: list[dict] = []
     before = sum(len(s.joints) for s in asset.skins)

@@ -45,6 +45,15 @@ def pinned_materials(asset: Asset) -> dict[int, str]:
     return out
 
 
+def referenced_morphs(asset: Asset) -> dict[tuple[int, int], str]:
+    """``(mesh, target)`` of every blend shape group's binds, for ``prune_morphs`` to keep."""
+    vrm = asset.extensions.get(NAME)
+    if not isinstance(vrm, dict):
+        return {}
+    return {(b["mesh"], b["index"]): f"VRM blend shape {g.get('name')!r}" for g in _groups(vrm) for b in g.get("binds") or []
+            if isinstance(b, dict) and isinstance(b.get("mesh"), int) and isinstance(b.get("index"), int)}
+
+
 def driven_nodes(asset: Asset) -> set[int]:
     """Nodes the secondary animation (spring bones) moves."""
     vrm = asset.extensions.get(NAME)

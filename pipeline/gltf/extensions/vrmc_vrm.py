@@ -8,7 +8,7 @@ expressions drive ``expr:`` poses.  Kept through ops by :func:`remap_references`
 * ``humanoid.humanBones.*.node`` and ``firstPerson.meshAnnotations[].node`` follow their
   nodes (an annotation moves to the node its mesh was merged into);
 * ``expressions.*.morphTargetBinds`` follow their morph target by name into the merged
-  mesh, so each expression still moves the same vertices; binds to parts that are gone
+  mesh (by index where ``prune_morphs`` removed targets around it, which keeps bound ones), so each expression still moves the same vertices; binds to parts that are gone
   are dropped with a warning;
 * ``materialColorBinds`` / ``textureTransformBinds`` follow their material while it is
   still its own; ``merge`` leaves parts with such materials unmerged
@@ -48,6 +48,20 @@ def pinned_materials(asset: Asset) -> dict[int, str]:
             for b in e.get(kind) or []:
                 if isinstance(b, dict) and isinstance(b.get("material"), int):
                     out[b["material"]] = f"VRM expression {name!r} animates its material ({kind})"
+    return out
+
+
+def referenced_morphs(asset: Asset) -> dict[tuple[int, int], str]:
+    """``(mesh, target)`` of every expression's morph binds (by node), for ``prune_morphs`` to keep."""
+    vrm = asset.extensions.get(NAME)
+    if not isinstance(vrm, dict):
+        return {}
+    out = {}
+    for name, e in expressions(vrm).items():
+        for b in e.get("morphTargetBinds") or []:
+            node, k = b.get("node"), b.get("index")
+            if isinstance(node, int) and 0 <= node < len(asset.nodes) and asset.nodes[node].mesh is not None and isinstance(k, int):
+                out[(asset.nodes[node].mesh, k)] = f"VRM expression {name!r}"
     return out
 
 
