@@ -32,6 +32,19 @@ def reference_path() -> Path:
     return REFERENCE
 
 
+@pytest.fixture(scope="session")
+def main_job(reference_path, tmp_path_factory):
+    """``(exit code, report, out dir)`` of recipes/realtime.toml on the reference avatar.
+
+    Session-wide: the main job takes over a minute, and tests/recipe and tests/client
+    both check its output, so it runs once per session.
+    """
+    from pipeline.recipe.runner import run_recipe
+
+    out = tmp_path_factory.mktemp("main_job")
+    return run_recipe(REPO / "recipes" / "realtime.toml", out, quiet=True, progress=False)
+
+
 @pytest.fixture()
 def skinned_asset():
     """A two-joint skinned strip with a morph target, built in code (no files)."""
@@ -55,6 +68,7 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "fuzz_long: the long fuzz run; skipped unless --fuzz-long")
+    config.addinivalue_line("markers", "client: three.js in headless Chromium (tests/client); skipped without Chromium, node or the npm packages; -m 'not client' deselects")
     config.addinivalue_line("markers", "blender: cross-checks against Blender/Cycles; skipped without a Python with bpy (AVATAR_PIPELINE_BLENDER_PYTHON)")
 
 

@@ -178,14 +178,18 @@ def _timings(report: dict, out_dir: Path) -> str:
     return "\n".join(out) + "</table>"
 
 
-def render_html(report: dict, out_dir: Path) -> str:
-    """The page as a string (images under ``out_dir`` are embedded)."""
+def render_html(report: dict, out_dir: Path, viewer: str = "") -> str:
+    """The page as a string (images under ``out_dir`` are embedded).
+
+    ``viewer`` is the before/after viewer section (:func:`pipeline.client.viewer.viewer_section`),
+    placed after the verdict and warnings, before the validation images.
+    """
     out_dir = Path(out_dir)
     ok = bool(report.get("passed", True))
     title = f"avatar-pipeline report: {report.get('recipe', '')}"
     head = (f"<h1>{_e(title)} {_badge(ok)}</h1><p class=muted>input <code>{_e(report.get('input_file', ''))}</code> &rarr; "
             f"output <code>{_e(report.get('output_file', ''))}</code>. Re-run: <code>avatar-pipeline run {_e(report.get('recipe', 'RECIPE'))}</code></p>")
-    body = "\n".join([head, _warnings(report), _validation(report, out_dir), _budget(report), _totals(report), _steps(report, out_dir), _timings(report, out_dir)])
+    body = "\n".join([head, _warnings(report), viewer, _validation(report, out_dir), _budget(report), _totals(report), _steps(report, out_dir), _timings(report, out_dir)])
     return f"<!doctype html><html><head><meta charset=utf-8><title>{_e(title)}</title><style>{_CSS}</style></head><body>\n{body}\n</body></html>\n"
 
 
@@ -197,10 +201,10 @@ def _warnings(report: dict) -> str:
     return "<h2>Warnings</h2><ul>" + "".join(f"<li>{_e(w)}</li>" for w in items) + "</ul>"
 
 
-def write_html(report: dict, out_dir: Path) -> Path:
+def write_html(report: dict, out_dir: Path, viewer: str = "") -> Path:
     """Write ``out_dir/report.html`` atomically and return its path."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "report.html"
-    atomic_write(path, render_html(report, out_dir).encode("utf-8"))
+    atomic_write(path, render_html(report, out_dir, viewer).encode("utf-8"))
     return path

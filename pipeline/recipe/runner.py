@@ -24,6 +24,7 @@ import numpy as np
 from pipeline.anim.posespec import PoseUnavailable, resolve_pose_spec
 from pipeline.budget.check import check
 from pipeline.budget.check import resolve as resolve_budget
+from pipeline.client.viewer import viewer_section
 from pipeline.errors import InputError
 from pipeline.files import atomic_write, check_output_dir, check_output_file
 from pipeline.gltf import io as gltf_io
@@ -164,8 +165,11 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
                 dest = out_dir / f.relative_to(staging)
                 atomic_write(dest, f.read_bytes())
                 f.unlink()
+    viewer, why = viewer_section(in_path, out_path, rec.validation.poses if rec.validation is not None else ())
+    if why:
+        warnings.append(f"report.html: interactive viewer unavailable: {why}")
     atomic_write(out_dir / "report.json", (json.dumps(report, indent=2, default=_json_default) + "\n").encode())
-    write_html(report, out_dir)
+    write_html(report, out_dir, viewer)
     for r in budget_rows:
         if not r["ok"]:
             log(f"budget FAIL: {r['metric']}{' (' + r['part'] + ')' if r['part'] else ''}: {r['actual']} > {r['limit']}")

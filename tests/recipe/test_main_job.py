@@ -1,6 +1,7 @@
 """The main job end to end: recipes/realtime.toml on the reference avatar (issue 9).
 
-One run (about a minute here) checks the numbers the README promises and that the
+One run (about a minute here; the session fixture ``main_job`` in tests/conftest.py, shared
+with tests/client) checks the numbers the README promises and that the
 output is valid glTF for the Khronos validator.
 """
 
@@ -11,16 +12,8 @@ import pytest
 
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.stats import totals
-from pipeline.recipe.runner import run_recipe
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def main_job(reference_path, tmp_path_factory):
-    out = tmp_path_factory.mktemp("main_job")
-    code, report, out_dir = run_recipe(REPO / "recipes" / "realtime.toml", out, quiet=True, progress=False)
-    return code, report, out_dir
 
 
 def test_exit_0_with_every_budget_and_validation_passing(main_job):
