@@ -3,7 +3,7 @@
 Why not trimesh: its loader drops skins and morph targets.  This module handles the
 file and the GLB container (with bounds checks, so a truncated file is a located error),
 :mod:`pipeline.gltf.reader` decodes the document and :mod:`pipeline.gltf.writer` encodes
-it; saving serialises through pygltflib and is atomic.
+it; saving is atomic.
 
 What is carried: the node tree, meshes (all vertex attributes, morph targets and
 ``extras.targetNames``), materials, textures, images, samplers, skins, animations,
@@ -24,7 +24,7 @@ from pipeline.errors import InputError
 from pipeline.files import atomic_write
 from pipeline.gltf.asset import Asset
 from pipeline.gltf.reader import build_asset
-from pipeline.gltf.writer import to_document
+from pipeline.gltf.writer import MeshEncoding, to_document
 
 GLB_MAGIC = b"glTF"
 
@@ -119,33 +119,37 @@ def _chunks(path: Path, data: bytes):
         ci += 1
 
 
-def to_glb_bytes(asset: Asset) -> bytes:
-    """Serialise to GLB bytes via pygltflib (the same input always gives the same bytes)."""
-    import warnings
+def to_glb_bytes(asset: Asset, encoding: MeshEncoding = MeshEncoding()) -> bytes:
+    """Serialise to GLB bytes: the JSON chunk (space-padded) and the BIN chunk (zero-padded).
 
-    import pygltflib
+    Written here rather than through pygltflib, which merges every buffer into the BIN
+    chunk and so broke a meshopt file's fallback buffer.  The same input always gives
+    the same bytes.
+    """
+    doc, blob = to_document(asset, encoding)
+    text = json.dumps(doc, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    text += b" " * (-len(text) % 4)
+    chunks = struct.pack("<I4s", len(text), b"JSON") + text
+    if blob:
+        blob += b"\0" * (-len(blob) % 4)
+        chunks += struct.pack("<I4s", len(blob), b"BIN\0") + blob
+    return struct.pack("<4sII", GLB_MAGIC, 2, 12 + len(chunks)) + chunks
 
-    doc, blob = to_document(asset)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        g = pygltflib.GLTF2.from_dict(doc)
-    g.set_binary_blob(blob)
-    return b"".join(g.save_to_bytes())
 
-
-def save(asset: Asset, path, *, refuse: list | None = None) -> None:
+def save(asset: Asset, path, *, refuse: list | None = None, encoding: MeshEncoding = MeshEncoding()) -> None:
     """Save as ``.glb`` (binary) or ``.gltf`` (JSON with embedded data URIs), atomically.
 
-    ``refuse`` lists paths that must not be overwritten (the input of a run).
+    ``refuse`` lists paths that must not be overwritten (the input of a run); ``encoding``
+    says how geometry is stored (float, quantized, meshopt).
     """
     path = Path(path)
     for p in refuse or []:
         if p is not None and Path(p).resolve() == path.resolve():
             raise InputError(path, None, "refusing to overwrite the input file; choose another output")
     if path.suffix.lower() == ".gltf":
-        doc, blob = to_document(asset)
+        doc, blob = to_document(asset, encoding)
         if blob:
-            doc["buffers"] = [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64," + base64.b64encode(blob).decode("ascii")}]
+            doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode("ascii")
         atomic_write(path, json.dumps(doc, indent=1, sort_keys=False).encode("utf-8"))
     else:
-        atomic_write(path, to_glb_bytes(asset))
+        atomic_write(path, to_glb_bytes(asset, encoding))

@@ -2,20 +2,48 @@
 
 Deterministic by construction (attributes in a fixed order, no timestamps), so the same
 asset always gives the same bytes; defaults are left out as glTF-Transform does.  Each
-``_write_*`` stage emits one top-level array.
+``_write_*`` stage emits one top-level array.  How geometry is encoded is a
+:class:`MeshEncoding`: float (the default), quantized
+(:mod:`~pipeline.gltf.extensions.khr_mesh_quantization`) or quantized and
+meshopt-compressed (:mod:`~pipeline.gltf.extensions.ext_meshopt_compression`).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 
 from pipeline.gltf import extensions
 from pipeline.gltf.asset import Asset, Material, Mesh, Node, TextureRef
+from pipeline.gltf.extensions import ext_meshopt_compression, khr_mesh_quantization
 from pipeline.gltf.reader import COMPONENT_DTYPES
 
 _COMPONENT_TYPES = {np.dtype(v): k for k, v in COMPONENT_DTYPES.items()}
+MESH_MODES = ("none", "quantize", "meshopt")
+
+
+@dataclass(frozen=True)
+class MeshEncoding:
+    """How the writer stores geometry.
+
+    Attributes
+    ----------
+    mode
+        ``"none"``: float attributes, every reader takes them.  ``"quantize"``:
+        KHR_mesh_quantization (required by the output; bounds in its module).
+        ``"meshopt"``: quantized, then every accessor view EXT_meshopt_compression-encoded
+        (required too): gltfpack ``-c``'s output, read by three.js's MeshoptDecoder,
+        Babylon.js and Unity's glTFast, not by readers without the extension.
+    position_bits
+        Position grid precision in bits (1..16) when quantizing; 14 as gltfpack.
+    """
+
+    mode: Literal["none", "quantize", "meshopt"] = "none"
+    position_bits: int = khr_mesh_quantization.POSITION_BITS
+
+
 _ATTRIBUTE_ORDER = ["POSITION", "NORMAL", "TANGENT", "TEXCOORD_0", "TEXCOORD_1", "COLOR_0", "JOINTS_0", "WEIGHTS_0"]
 
 
@@ -35,15 +63,23 @@ class _Writer:
         self.views.append(v)
         return len(self.views) - 1
 
-    def accessor(self, arr: np.ndarray, kind: str | None = None, target: int | None = None, minmax: bool = False) -> int:
+    def accessor(self, arr: np.ndarray, kind: str | None = None, target: int | None = None, minmax: bool = False, normalized: bool = False) -> int:
         arr = np.ascontiguousarray(arr)
         if arr.ndim == 1:
             arr = arr[:, None]
         if kind is None:
             kind = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 16: "MAT4"}[arr.shape[1]]
         ctype = _COMPONENT_TYPES[arr.dtype]
-        vi = self.view(arr.astype(arr.dtype.newbyteorder("<")).tobytes(), target)
+        raw = np.ascontiguousarray(arr.astype(arr.dtype.newbyteorder("<"))).view(np.uint8).reshape(len(arr), -1)
+        stride = -(-raw.shape[1] // 4) * 4
+        if target == 34962 and stride != raw.shape[1]:  # vertex elements start on 4-byte boundaries
+            raw = np.pad(raw, ((0, 0), (0, stride - raw.shape[1])))
+        vi = self.view(raw.tobytes(), target)
+        if stride != arr.dtype.itemsize * arr.shape[1] and target == 34962:
+            self.views[vi]["byteStride"] = stride
         a = {"bufferView": vi, "componentType": ctype, "count": int(len(arr)), "type": kind}
+        if normalized:
+            a["normalized"] = True
         if minmax and len(arr):
             a["min"] = [float(x) for x in arr.min(axis=0)]
             a["max"] = [float(x) for x in arr.max(axis=0)]
@@ -55,17 +91,18 @@ def _clean(d: dict) -> dict:
     return {k: v for k, v in d.items() if v is not None and v != {} and v != []}
 
 
-def to_document(asset: Asset) -> tuple[dict, bytes]:
-    """Serialise to a glTF JSON dict and one binary buffer (deterministic)."""
+def to_document(asset: Asset, encoding: MeshEncoding = MeshEncoding()) -> tuple[dict, bytes]:
+    """Serialise to a glTF JSON dict and the GLB's binary buffer (deterministic)."""
     w = _Writer()
+    grids = khr_mesh_quantization.plan(asset, encoding.position_bits) if encoding.mode != "none" else None
     doc: dict[str, Any] = {"asset": dict(asset.asset_info)}
     doc["asset"].setdefault("version", "2.0")
     doc["asset"]["generator"] = "avatar-pipeline"
     if asset.scenes:
         doc["scenes"] = asset.scenes
         doc["scene"] = asset.scene if asset.scene is not None else 0
-    doc["nodes"] = [_write_node(n) for n in asset.nodes]
-    doc["meshes"] = [_write_mesh(w, m) for m in asset.meshes]
+    doc["nodes"] = [_write_node(n, grids.nodes.get(i) if grids else None) for i, n in enumerate(asset.nodes)]
+    doc["meshes"] = [_write_mesh(w, m, grids.grids.get(i) if grids else None, grids is not None) for i, m in enumerate(asset.meshes)]
     doc["materials"] = [_write_material(m) for m in asset.materials]
     doc["textures"] = [_clean({"source": t.source, "sampler": t.sampler, "name": t.name, "extras": t.extras, "extensions": t.extensions}) for t in asset.textures]
     doc["images"] = [_clean({"bufferView": w.view(im.data), "mimeType": im.mime_type, "name": im.name, "extras": im.extras}) for im in asset.images]
@@ -73,7 +110,7 @@ def to_document(asset: Asset) -> tuple[dict, bytes]:
         _clean({"magFilter": s.mag_filter, "minFilter": s.min_filter, "wrapS": s.wrap_s if s.wrap_s != 10497 else None, "wrapT": s.wrap_t if s.wrap_t != 10497 else None, "name": s.name, "extras": s.extras})
         for s in asset.samplers
     ]
-    doc["skins"] = [_write_skin(w, s) for s in asset.skins]
+    doc["skins"] = [_write_skin(w, s, grids.skins.get(i) if grids else None) for i, s in enumerate(asset.skins)]
     doc["animations"] = [_write_animation(w, a) for a in asset.animations]
     doc["cameras"] = asset.cameras
     doc["accessors"] = w.accessors
@@ -85,9 +122,20 @@ def to_document(asset: Asset) -> tuple[dict, bytes]:
     doc["extras"] = asset.extras
     doc["extensions"] = asset.extensions
     present = _extension_names(doc)
-    doc["extensionsUsed"] = sorted(set(asset.extensions_used) & present)
-    doc["extensionsRequired"] = sorted(set(asset.extensions_required) & present)
-    return _clean(doc), bytes(w.blob)
+    added = _encoding_extensions(doc, encoding)
+    doc["extensionsUsed"] = sorted((set(asset.extensions_used) & present) | added)
+    doc["extensionsRequired"] = sorted((set(asset.extensions_required) & present) | added)
+    blob = bytes(w.blob)
+    if encoding.mode == "meshopt" and doc.get("accessors"):
+        blob = ext_meshopt_compression.compress(doc, blob)
+    return _clean(doc), blob
+
+
+def _encoding_extensions(doc: dict, encoding: MeshEncoding) -> set[str]:
+    """The extensions a mesh encoding adds; both must be required (no reader can ignore them)."""
+    if encoding.mode == "none" or not doc.get("meshes"):
+        return set()
+    return {khr_mesh_quantization.NAME} | ({ext_meshopt_compression.NAME} if encoding.mode == "meshopt" and doc.get("accessors") else set())
 
 
 def _extension_names(doc: dict) -> set[str]:
@@ -110,9 +158,12 @@ def _extension_names(doc: dict) -> set[str]:
     return names
 
 
-def _write_node(n: Node) -> dict:
+def _write_node(n: Node, grid: np.ndarray | None = None) -> dict:
+    """A node; ``grid`` (a position dequantization) is folded into its matrix."""
     d: dict[str, Any] = {"name": n.name, "children": n.children or None, "mesh": n.mesh, "skin": n.skin, "camera": n.camera}
-    if n.matrix is not None:
+    if grid is not None:
+        d["matrix"] = [float(x) for x in (n.local_matrix() @ grid).T.reshape(-1)]
+    elif n.matrix is not None:
         d["matrix"] = [float(x) for x in np.asarray(n.matrix).T.reshape(-1)]
     else:
         d["translation"] = list(map(float, n.translation)) if n.translation is not None else None
@@ -124,18 +175,16 @@ def _write_node(n: Node) -> dict:
     return _clean(d)
 
 
-def _write_mesh(w: _Writer, m: Mesh) -> dict:
-    """Primitives with the smallest index type that fits; morph target names in extras."""
+def _write_mesh(w: _Writer, m: Mesh, grid: np.ndarray | None, quantize: bool) -> dict:
+    """Primitives with the smallest index type that fits; morph target names in extras.
+
+    ``quantize`` stores attributes as :mod:`~pipeline.gltf.extensions.khr_mesh_quantization`
+    says, positions on ``grid`` when there is one.
+    """
     prims = []
     for p in m.primitives:
-        attrs = {}
-        for name in sorted(p.attributes, key=_attr_order):
-            arr = p.attributes[name]
-            if name.startswith("JOINTS_"):
-                arr = arr.astype(np.uint8 if arr.size == 0 or arr.max() < 256 else np.uint16)
-            else:
-                arr = arr.astype(np.float32)
-            attrs[name] = w.accessor(arr, target=34962, minmax=(name == "POSITION"))
+        stored = _stored_attributes(p.attributes, grid, quantize)
+        attrs = {name: w.accessor(arr, target=34962, minmax=(name == "POSITION"), normalized=norm) for name, (arr, norm) in stored.items()}
         d = {"attributes": attrs}
         if p.indices is not None:
             idx = p.indices.astype(np.uint32)
@@ -146,10 +195,7 @@ def _write_mesh(w: _Writer, m: Mesh) -> dict:
         if p.mode != 4:
             d["mode"] = p.mode
         if p.targets:
-            d["targets"] = [
-                {k: w.accessor(t[k].astype(np.float32), target=34962, minmax=(k == "POSITION")) for k in sorted(t, key=_attr_order)}
-                for t in p.targets
-            ]
+            d["targets"] = [_write_target(w, t, grid, quantize) for t in p.targets]
         d["extras"] = p.extras
         d["extensions"] = p.extensions
         prims.append(_clean(d))
@@ -157,6 +203,32 @@ def _write_mesh(w: _Writer, m: Mesh) -> dict:
     if m.target_names:
         extras["targetNames"] = list(m.target_names)
     return _clean({"name": m.name, "primitives": prims, "weights": m.weights, "extras": extras, "extensions": m.extensions})
+
+
+def _stored_attributes(attributes: dict[str, np.ndarray], grid: np.ndarray | None, quantize: bool) -> dict[str, tuple[np.ndarray, bool]]:
+    """``name -> (array as stored, normalized)`` in writing order; JOINTS_n in the smallest type."""
+    out = {}
+    for name in sorted(attributes, key=_attr_order):
+        arr = attributes[name]
+        if name.startswith("JOINTS_"):
+            out[name] = arr.astype(np.uint8 if arr.size == 0 or arr.max() < 256 else np.uint16), False
+        elif quantize and not name.startswith("WEIGHTS_"):
+            out[name] = khr_mesh_quantization.attribute(name, arr, grid)
+        else:
+            out[name] = arr.astype(np.float32), False
+    sets = [n for n in out if n.startswith("WEIGHTS_")]
+    if quantize and sets:
+        out.update({n: (q, True) for n, q in zip(sets, khr_mesh_quantization.weights([attributes[n] for n in sets]))})
+    return out
+
+
+def _write_target(w: _Writer, target: dict[str, np.ndarray], grid: np.ndarray | None, quantize: bool) -> dict:
+    """A morph target's accessors; quantized deltas share the base positions' ``grid`` step."""
+    out = {}
+    for k in sorted(target, key=_attr_order):
+        arr, norm = khr_mesh_quantization.target(k, target[k], grid) if quantize else (target[k].astype(np.float32), False)
+        out[k] = w.accessor(arr, target=34962, minmax=(k == "POSITION"), normalized=norm)
+    return out
 
 
 def _write_material(m: Material) -> dict:
@@ -201,12 +273,16 @@ def _texref_json(t: TextureRef | None, scale_key: str | None = None) -> dict | N
     return d
 
 
-def _write_skin(w: _Writer, s) -> dict:
-    """Skins with column-major inverse bind matrices, as glTF stores them."""
+def _write_skin(w: _Writer, s, grid: np.ndarray | None = None) -> dict:
+    """Skins with column-major inverse bind matrices, as glTF stores them; ``grid`` (the
+    position dequantization of the skin's meshes) is folded into them (``IBM @ grid``)."""
+    ibm = np.asarray(s.inverse_bind_matrices, dtype=np.float64)
+    if grid is not None:
+        ibm = ibm @ grid
     return _clean(
         {
             "joints": s.joints,
-            "inverseBindMatrices": w.accessor(np.asarray(s.inverse_bind_matrices, dtype=np.float64).transpose(0, 2, 1).reshape(-1, 16).astype(np.float32), "MAT4"),
+            "inverseBindMatrices": w.accessor(ibm.transpose(0, 2, 1).reshape(-1, 16).astype(np.float32), "MAT4"),
             "skeleton": s.skeleton,
             "name": s.name,
             "extras": s.extras,

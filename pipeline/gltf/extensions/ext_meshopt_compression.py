@@ -5,8 +5,16 @@ the octahedral, quaternion or exponential filter), so the reader sees a plain bu
 view of ``count * byteStride`` bytes; fallback buffers (``fallback: true``, usually no
 data) are never read.  Ready Player Me, VRoid Hub and gltfpack deliver avatars this
 way, so refusing them would refuse most avatars users bring.
-Written: never; the output holds plain buffer views and the name leaves
-``extensionsUsed``/``extensionsRequired``.
+
+Written: when the writer is asked for ``mesh = "meshopt"``
+(:class:`pipeline.gltf.writer.MeshEncoding`), after quantization, as gltfpack ``-c``
+does: every accessor's buffer view (vertex attributes, morph deltas, indices, inverse
+bind matrices, animation keys) is encoded into the GLB's buffer 0, and the view points
+into a fallback buffer 1 with no data (``fallback: true``), so the extension is required.
+Images are left as they are (they are already compressed).  Vertex codec version 0 (the
+one EXT_meshopt_compression defines), index codec version 1; no filters, so decoding
+gives back exactly the bytes encoded.  Views whose element is not a multiple of 4 bytes
+(which the vertex codec cannot take) stay uncompressed.
 """
 
 from __future__ import annotations
@@ -19,10 +27,13 @@ NAMES = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 EXTENSION = Extension(
     names=NAMES,
     read="decoded",
-    write="never written: outputs hold plain buffer views (the name is dropped on load)",
+    write="written on request (mesh = meshopt): accessor views encoded into buffer 0, a fallback buffer 1 without data",
 )
+NAME = NAMES[0]
 MODES = {"ATTRIBUTES", "TRIANGLES", "INDICES"}
 FILTERS = {"NONE", "OCTAHEDRAL", "QUATERNION", "EXPONENTIAL"}
+_COMPONENT_BYTES = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
+_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
 
 def compression(obj: dict) -> dict | None:
@@ -57,3 +68,62 @@ def decode(ext: dict, data: bytes) -> bytes:
     except RuntimeError as e:
         raise ValueError(str(e)) from None
     return np.ascontiguousarray(raw).tobytes()
+
+
+def _modes(doc: dict) -> dict[int, tuple[str, int, int]]:
+    """``view -> (mode, count, byteStride)`` for every view an accessor reads and the codec can take."""
+    accessors = doc.get("accessors", [])
+    indices = {p["indices"]: p.get("mode", 4) for m in doc.get("meshes", []) for p in m["primitives"] if p.get("indices") is not None}
+    out = {}
+    for ai, a in enumerate(accessors):
+        view = doc["bufferViews"][a["bufferView"]]
+        elem = _COMPONENT_BYTES[a["componentType"]] * _COMPONENTS[a["type"]]
+        stride = view.get("byteStride", elem)
+        if ai in indices:
+            if elem in (2, 4):
+                out[a["bufferView"]] = ("TRIANGLES" if indices[ai] == 4 and a["count"] % 3 == 0 else "INDICES", a["count"], elem)
+        elif stride % 4 == 0 and stride <= 256:
+            out[a["bufferView"]] = ("ATTRIBUTES", a["count"], stride)
+    return out
+
+
+def encode(data: bytes, mode: str, count: int, stride: int) -> bytes:
+    """The meshopt stream of ``count`` elements of ``stride`` bytes, as :func:`decode` reads it back."""
+    import meshoptimizer
+
+    if mode == "ATTRIBUTES":
+        meshoptimizer.encode_vertex_version(0)
+        return meshoptimizer.encode_vertex_buffer(np.frombuffer(data, np.uint8).reshape(count, stride), count, stride)
+    meshoptimizer.encode_index_version(1)
+    idx = np.frombuffer(data, np.uint16 if stride == 2 else np.uint32).astype(np.uint32)
+    fn = meshoptimizer.encode_index_buffer if mode == "TRIANGLES" else meshoptimizer.encode_index_sequence
+    return fn(idx, count, int(idx.max(initial=0)) + 1)
+
+
+def compress(doc: dict, blob: bytes) -> bytes:
+    """Rewrite ``doc``'s accessor views as compressed ones; returns the new buffer 0.
+
+    The uncompressed layout stays as it was, in the fallback buffer 1 (no data), so
+    accessors and views keep their offsets; buffer 0 holds the compressed streams and
+    the views left as they were (images), each 4-byte aligned.
+    """
+    modes = _modes(doc)
+    out = bytearray()
+    for vi, v in enumerate(doc.get("bufferViews", [])):
+        start = v.get("byteOffset", 0)
+        data = blob[start : start + v["byteLength"]]
+        while len(out) % 4:
+            out.append(0)
+        if vi not in modes:
+            v["byteOffset"] = len(out)
+            out.extend(data)
+            continue
+        mode, count, stride = modes[vi]
+        packed = encode(data, mode, count, stride)
+        v["buffer"] = 1
+        v.setdefault("extensions", {})[NAME] = {"buffer": 0, "byteOffset": len(out), "byteLength": len(packed), "byteStride": stride, "mode": mode, "count": count}
+        out.extend(packed)
+    while len(out) % 4:
+        out.append(0)
+    doc["buffers"] = [{"byteLength": len(out)}, {"byteLength": len(blob), "extensions": {NAME: {"fallback": True}}}]
+    return bytes(out)

@@ -1,0 +1,179 @@
+"""Writing quantized (KHR_mesh_quantization) and meshopt-compressed (EXT_meshopt_compression) geometry.
+
+The bounds asserted are the ones :mod:`pipeline.gltf.extensions.khr_mesh_quantization`
+states; meshopt must give back exactly what was quantized (triangles may be rotated,
+never rewound).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.anim.skinning import posed_positions
+from pipeline.gltf import io as gltf_io
+from pipeline.gltf.asset import Node
+from pipeline.gltf.validator import ValidatorUnavailable, validate
+from pipeline.gltf.writer import MeshEncoding, to_document
+from tests.builders import box_asset, glb_parts, skinned_strip
+
+QUANT = MeshEncoding("quantize")
+MESHOPT = MeshEncoding("meshopt")
+
+
+def _roundtrip(asset, encoding, tmp_path, name="out.glb"):
+    p = tmp_path / name
+    gltf_io.save(asset, p, encoding=encoding)
+    return gltf_io.load(p), p
+
+
+def _step(asset, bits=14) -> float:
+    pts = np.concatenate([p.positions for m in asset.meshes for p in m.primitives])
+    return float(np.ptp(pts, axis=0).max()) / (2**bits - 1)
+
+
+def _rotations(tris: np.ndarray) -> np.ndarray:
+    """Each triangle rotated to start at its smallest index (winding kept)."""
+    k = tris.argmin(axis=1)[:, None]
+    return np.take_along_axis(tris, (k + np.arange(3)) % 3, axis=1)
+
+
+@pytest.mark.parametrize("encoding", [QUANT, MESHOPT], ids=["quantize", "meshopt"])
+def test_skinned_morphed_positions_within_half_a_step(tmp_path, encoding):
+    """The grid is folded into the inverse bind matrices: at rest a vertex moves at most
+    half a step per axis (a whole one with a morph on: two roundings); posed by a rotated
+    joint, the same error vector turns, so its length (sqrt(3)/2 steps) bounds it (the
+    weights are put on the 1/255 grid first: their own rounding moves bent vertices more)."""
+    a = skinned_strip()
+    w = a.meshes[0].primitives[0].attributes["WEIGHTS_0"]
+    w[:, 1] = np.rint(w[:, 1] * 255) / 255
+    w[:, 0] = 1 - w[:, 1]
+    b, _ = _roundtrip(a, encoding, tmp_path)
+    step = _step(a)
+    c, s = np.cos(0.6), np.sin(0.6)
+    bent = {2: a.nodes[2].local_matrix() @ np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])}
+    sm_a, sm_b = a.submeshes()[0], b.submeshes()[0]
+    for morphs, bound in [(None, 0.5), ({"bulge": 1.0}, 1.0)]:
+        err = np.abs(posed_positions(a, sm_a, None, morphs) - posed_positions(b, sm_b, None, morphs)).max()
+        assert err <= bound * step * 1.01, (morphs, err / step)
+    err = np.linalg.norm(posed_positions(a, sm_a, a.world_matrices(bent)) - posed_positions(b, sm_b, b.world_matrices(bent)), axis=1).max()
+    assert err <= np.sqrt(3) / 2 * step * 1.01, err / step
+    assert not np.allclose(b.meshes[0].primitives[0].positions, a.meshes[0].primitives[0].positions, atol=1e-3), "positions were not quantized"
+
+
+def test_attribute_bounds_and_unit_weights(tmp_path):
+    a = skinned_strip()
+    p = a.meshes[0].primitives[0]
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(p.vertex_count, 3))
+    p.attributes["NORMAL"] = (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+    w = np.zeros((p.vertex_count, 4), np.float32)
+    w[:, :2] = rng.random((p.vertex_count, 2))
+    p.attributes["WEIGHTS_0"] = w / w.sum(axis=1, keepdims=True)
+    p.attributes["JOINTS_0"] = np.tile(np.array([[0, 1, 0, 0]], np.uint16), (p.vertex_count, 1))
+    b, path = _roundtrip(a, QUANT, tmp_path)
+    q = b.meshes[0].primitives[0]
+    assert np.abs(q.attributes["NORMAL"] - p.attributes["NORMAL"]).max() <= 0.5 / 127 + 1e-6
+    assert np.abs(q.attributes["TEXCOORD_0"] - p.attributes["TEXCOORD_0"]).max() <= 0.5 / 65535 + 1e-7
+    assert np.abs(q.attributes["WEIGHTS_0"] - p.attributes["WEIGHTS_0"]).max() <= 2.5 / 255 + 1e-6
+    doc, blob = glb_parts(path.read_bytes())
+    acc = doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["WEIGHTS_0"]]
+    view = doc["bufferViews"][acc["bufferView"]]
+    raw = np.frombuffer(blob, np.uint8, count=acc["count"] * 4, offset=view.get("byteOffset", 0)).reshape(-1, 4)
+    assert (raw.astype(int).sum(axis=1) == 255).all(), "every vertex's weights sum to exactly 1"
+    assert (acc["componentType"], acc["normalized"]) == (5121, True)
+
+
+def test_meshopt_decodes_to_what_was_quantized(tmp_path):
+    a = skinned_strip()
+    q, _ = _roundtrip(a, QUANT, tmp_path, "q.glb")
+    m, path = _roundtrip(a, MESHOPT, tmp_path, "m.glb")
+    pq, pm = q.meshes[0].primitives[0], m.meshes[0].primitives[0]
+    for k in pq.attributes:
+        assert np.array_equal(pq.attributes[k], pm.attributes[k]), k
+    assert np.array_equal(pq.targets[0]["POSITION"], pm.targets[0]["POSITION"])
+    assert np.array_equal(_rotations(pq.triangles()), _rotations(pm.triangles()))
+    assert np.array_equal(q.skins[0].inverse_bind_matrices, m.skins[0].inverse_bind_matrices)
+    doc, _ = glb_parts(path.read_bytes())
+    assert {"EXT_meshopt_compression", "KHR_mesh_quantization"} <= set(doc["extensionsRequired"])
+    assert doc["buffers"][1]["extensions"]["EXT_meshopt_compression"] == {"fallback": True} and "uri" not in doc["buffers"][1]
+    assert all("EXT_meshopt_compression" in doc["bufferViews"][acc["bufferView"]].get("extensions", {}) for acc in doc["accessors"])
+
+
+def test_unskinned_grid_goes_into_the_node_unless_it_has_children(tmp_path):
+    a = box_asset(n_boxes=2)
+    a.nodes.append(Node(name="child", translation=(0, 1, 0)))
+    a.nodes[1].children = [2]
+    b, path = _roundtrip(a, QUANT, tmp_path)
+    wa, wb = a.world_matrices(), b.world_matrices()
+    for sa, sb in zip(a.submeshes(), b.submeshes()):
+        pa = posed_positions(a, sa, wa)
+        assert np.abs(pa - posed_positions(b, sb, wb)).max() <= 0.5 * _step(a) * 1.01
+    assert np.allclose(wb[2], wa[2]), "the child of a mesh node keeps its place"
+    doc, _ = glb_parts(path.read_bytes())
+    types = [doc["accessors"][m["primitives"][0]["attributes"]["POSITION"]]["componentType"] for m in doc["meshes"]]
+    assert types == [5123, 5126], "box 0 on the grid; box 1 (it has a child) keeps floats"
+
+
+def test_skin_shared_with_an_unskinned_instance_keeps_float_positions(tmp_path):
+    """The skin's matrices cannot carry a grid for a mesh also drawn without it."""
+    a = skinned_strip()
+    a.nodes.append(Node(name="static copy", mesh=0))
+    a.nodes[0].children.append(4)
+    b, path = _roundtrip(a, QUANT, tmp_path)
+    doc, _ = glb_parts(path.read_bytes())
+    assert doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]["componentType"] == 5126
+    assert np.allclose(b.skins[0].inverse_bind_matrices, a.skins[0].inverse_bind_matrices)
+
+
+def test_same_asset_same_bytes_and_gltf_json_too(tmp_path):
+    a = skinned_strip()
+    assert gltf_io.to_glb_bytes(a, MESHOPT) == gltf_io.to_glb_bytes(skinned_strip(), MESHOPT)
+    b, path = _roundtrip(a, MESHOPT, tmp_path, "out.gltf")
+    doc = json.loads(path.read_text())
+    assert doc["buffers"][0]["uri"].startswith("data:") and "uri" not in doc["buffers"][1]
+    assert np.array_equal(b.meshes[0].primitives[0].attributes["JOINTS_0"], a.meshes[0].primitives[0].attributes["JOINTS_0"])
+
+
+def test_default_writes_floats_and_no_extension():
+    doc, _ = to_document(skinned_strip())
+    assert "extensionsUsed" not in doc
+    assert all(acc["componentType"] in (5126, 5121, 5123, 5125) and not acc.get("normalized") for acc in doc["accessors"])
+
+
+@pytest.fixture(scope="module")
+def validator_ready():
+    from pipeline.gltf.validator import ensure_validator
+
+    try:
+        ensure_validator()
+    except ValidatorUnavailable as e:
+        pytest.skip(f"Khronos glTF validator unavailable: {e}")
+
+
+@pytest.mark.parametrize("encoding", [QUANT, MESHOPT], ids=["quantize", "meshopt"])
+def test_validator_finds_no_errors(validator_ready, tmp_path, encoding):
+    """No errors, and no warning the float output does not have (the strip's own are kept)."""
+    for name, asset in {"strip": skinned_strip(), "boxes": box_asset(n_boxes=2)}.items():
+        reports = {}
+        for enc in (MeshEncoding(), encoding):
+            p = tmp_path / f"{name}_{enc.mode}.glb"
+            gltf_io.save(asset, p, encoding=enc)
+            reports[enc.mode] = validate(p)
+        rep = reports[encoding.mode]
+        assert rep["numErrors"] == 0, [m for m in rep["messages"] if m["severity"] == 0]
+        warned = {mode: {(m["code"], m.get("pointer")) for m in r["messages"] if m["severity"] == 1} for mode, r in reports.items()}
+        assert warned[encoding.mode] <= warned["none"], "(the validator cannot read meshopt data, so it checks less there)"
+
+
+def test_makehuman_meshopt_is_valid_and_smaller(validator_ready, makehuman_path, tmp_path):
+    a = gltf_io.load(makehuman_path)
+    plain, packed = tmp_path / "plain.glb", tmp_path / "packed.glb"
+    gltf_io.save(a, plain)
+    gltf_io.save(a, packed, encoding=MESHOPT)
+    rep = validate(packed)
+    assert rep["numErrors"] == 0, [m for m in rep["messages"] if m["severity"] == 0]
+    image_bytes = sum(len(im.data) for im in a.images)
+    assert packed.stat().st_size - image_bytes < 0.4 * (plain.stat().st_size - image_bytes)
+    b = gltf_io.load(packed)
+    assert [len(p.targets) for m in b.meshes for p in m.primitives] == [len(p.targets) for m in a.meshes for p in m.primitives]
