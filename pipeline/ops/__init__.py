@@ -22,6 +22,7 @@ OP_MODULES = [
     "prune_bones",
     "merge_bones",
     "prune_morphs",
+    "encode_textures",
 ]
 
 
