@@ -77,6 +77,21 @@ def encode_png(rgba: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
+def encode_webp(pixels: np.ndarray, *, quality: int, lossless: bool) -> bytes:
+    """WebP bytes (EXT_texture_webp) of an ``(h, w, 4)`` uint8 image; alpha kept only where some texel needs it.
+
+    ``lossless`` for data maps whose values matter exactly (normal maps); lossy ``quality``
+    (0..100) for colour.  libwebp's encoder is deterministic (method 6, its slowest and
+    smallest, single-threaded).  RGB under alpha 0 is kept (``exact``), so that
+    filtering and mip generation on the client do not bleed black into edges.
+    """
+    arr = np.ascontiguousarray(pixels, dtype=np.uint8)
+    im = _PIL.fromarray(arr, mode="RGBA") if (arr[..., 3] < 255).any() else _PIL.fromarray(arr[..., :3], mode="RGB")
+    buf = io.BytesIO()
+    im.save(buf, format="WEBP", quality=quality, lossless=lossless, method=6, exact=True)
+    return buf.getvalue()
+
+
 def write_rgba(path, rgba: np.ndarray) -> None:
     """Write an image file with OpenImageIO (8-bit), e.g. baked card maps or renders."""
     arr = np.asarray(rgba)
