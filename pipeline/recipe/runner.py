@@ -46,8 +46,10 @@ def _summary_line(label: str, t: dict) -> str:
     )
 
 
-def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool = True) -> tuple[int, dict, Path]:
+def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool = True, mesh: str | None = None) -> tuple[int, dict, Path]:
     """Run a recipe; returns (exit code, report dict, output folder).
+
+    ``mesh`` (``none``/``quantize``/``meshopt``) overrides the recipe's ``[write] mesh``.
 
     Ops and validation write their images into a private staging folder outside the
     output folder; it is copied in only once everything succeeded and removed whatever
@@ -55,7 +57,7 @@ def run_recipe(recipe_path, out_dir=None, *, quiet: bool = False, progress: bool
     """
     staging = Path(tempfile.mkdtemp(prefix="avatar-pipeline-run-"))
     try:
-        return _run(recipe_path, out_dir, staging, quiet=quiet, progress=progress)
+        return _run(recipe_path, out_dir, staging, quiet=quiet, progress=progress, mesh=mesh)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 
@@ -83,7 +85,7 @@ def _preflight(rec, asset, src: str) -> None:
             select(asset, part.select, part.exclude, allow_empty=part.allow_empty, source=src, place=f"budget.parts.{name}.select")
 
 
-def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) -> tuple[int, dict, Path]:
+def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool, mesh: str | None) -> tuple[int, dict, Path]:
     recipe_path = Path(recipe_path)
     src = str(recipe_path)
     rec, base = load_recipe(recipe_path)
@@ -158,7 +160,10 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool) ->
 
     # ---- write everything (atomically), only now
     out_dir.mkdir(parents=True, exist_ok=True)
-    gltf_io.save(asset, out_path, refuse=[in_path])
+    encoding = rec.write.encoding(mesh)
+    gltf_io.save(asset, out_path, refuse=[in_path], encoding=encoding)
+    report["write"] = {"mesh": encoding.mode, "position_bits": encoding.position_bits, "bytes": out_path.stat().st_size}
+    log(f"written: {out_path.name} {report['write']['bytes']:,} bytes (mesh {encoding.mode})")
     if staging.is_dir():
         for f in sorted(staging.rglob("*")):
             if f.is_file():

@@ -2,7 +2,7 @@
 
 A recipe is data (no code, no eval): ``version``, ``input``, ``output``, ordered
 ``[[steps]]`` discriminated by ``op`` (one model per op in ``pipeline/ops``),
-``[budget]`` and ``[validation]``.  Relative paths resolve against the recipe file's
+``[budget]``, ``[validation]`` and ``[write]`` (how the output GLB stores geometry).  Relative paths resolve against the recipe file's
 folder, so a recipe runs the same from any working directory.  Output paths must
 stay inside the output folder.
 
@@ -23,10 +23,29 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 from pipeline.budget.check import BudgetSpec, PartBudget
 from pipeline.errors import InputError
 from pipeline.gltf.select import validate_selector
+from pipeline.gltf.writer import MESH_MODES, MeshEncoding
 from pipeline.ops import load_ops
 from pipeline.recipe.validation import ValidationOptions
 
 RECIPE_VERSION = 1
+
+
+class WriteOptions(BaseModel):
+    """``[write]``: how the output GLB stores geometry (textures: the ``encode_textures`` step).
+
+    A write option rather than a step because it changes no vertex the renders could see
+    (the bounds are stated in :mod:`pipeline.gltf.extensions.khr_mesh_quantization`), only bytes.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    mesh: Literal[MESH_MODES] = Field(MeshEncoding.mode, description="none (float), quantize (KHR_mesh_quantization) or meshopt (quantized + EXT_meshopt_compression); both extensions are then required. `run --mesh` overrides it. Default none.")
+    position_bits: int = Field(MeshEncoding.position_bits, ge=1, le=16, description="Position grid precision in bits when quantizing. Default 14 (gltfpack's).")
+
+    def encoding(self, mesh: str | None = None) -> MeshEncoding:
+        """The writer's settings; ``mesh`` (``run --mesh``) overrides the recipe's."""
+        return MeshEncoding(mesh or self.mesh, self.position_bits)
+
 
 @lru_cache(maxsize=1)
 def recipe_model() -> type[BaseModel]:
@@ -46,6 +65,7 @@ def recipe_model() -> type[BaseModel]:
         steps=(list[step_type], Field(default_factory=list, description="Operations, run in order.")),
         budget=(BudgetSpec | None, Field(None, description="Budget gate checked on the output.")),
         validation=(ValidationOptions | None, Field(None, description="Render validation of output against input.")),
+        write=(WriteOptions, Field(default_factory=WriteOptions, description="How the output GLB stores geometry.")),
     )
 
 
@@ -86,6 +106,8 @@ def _known_keys(model_cls, loc: tuple, data: dict) -> list[str]:
             return list((PartBudget if "parts" in loc else BudgetSpec).model_fields)
         if loc and loc[0] == "validation":
             return list(ValidationOptions.model_fields)
+        if loc and loc[0] == "write":
+            return list(WriteOptions.model_fields)
         return list(model_cls.model_fields)
     except (KeyError, IndexError, TypeError, AttributeError):
         return []
