@@ -113,10 +113,11 @@ export function wave(bones, t) {
 }
 
 // What a frame's cost depends on, per model: material features three.js pays for (BLEND,
-// double-sided BLEND drawn in two passes, transmission), texture sizes, morph targets, bones.
+// double-sided BLEND drawn in two passes, transmission), texture sizes, vertices (and how many
+// carry morph targets: three.js morphs every vertex of a mesh that has any), bones.
 export function describe(gltf) {
   const mats = new Map(), texs = new Map();
-  let morphs = 0, bones = new Set(), meshes = 0;
+  let morphs = 0, bones = new Set(), meshes = 0, vertices = 0, morphVertices = 0;
   gltf.scene.traverse((o) => {
     if (!o.isMesh) return;
     meshes += 1;
@@ -129,11 +130,13 @@ export function describe(gltf) {
         if (t && t.image) texs.set(t.uuid, { slot: k, width: t.image.width, height: t.image.height });
       }
     });
-    const ma = o.geometry.morphAttributes.position;
+    const ma = o.geometry.morphAttributes.position, n = o.geometry.attributes.position.count;
     morphs = Math.max(morphs, ma ? ma.length : 0);
+    vertices += n;
+    if (ma && ma.length) morphVertices += n;
     if (o.isSkinnedMesh) o.skeleton.bones.forEach((b) => bones.add(b.uuid));
   });
   const tex = [...texs.values()];
   return { meshes, materials: [...mats.values()], textures: tex, texels: tex.reduce((s, t) => s + t.width * t.height, 0),
-    max_morph_targets: morphs, bones: bones.size };
+    max_morph_targets: morphs, vertices, morph_vertices: morphVertices, bones: bones.size };
 }

@@ -24,13 +24,44 @@ async function bytesOf(url) {
   return r.arrayBuffer();
 }
 
+// Experiments on a loaded model, to find what its frame time depends on: single_pass draws
+// double-sided BLEND in one pass (three.js's forceSinglePass); max_texture downsizes every texture;
+// no_morphs drops morph targets (three.js then compiles its shaders without them).
+function tweak(gltf, { single_pass = false, max_texture = 0, no_morphs = false } = {}) {
+  const seen = new Set();
+  gltf.scene.traverse((o) => {
+    if (!o.isMesh) return;
+    if (no_morphs) {
+      o.geometry.morphAttributes = {};
+      delete o.morphTargetInfluences;
+      delete o.morphTargetDictionary;
+    }
+    for (const m of Array.isArray(o.material) ? o.material : [o.material]) {
+      if (single_pass) m.forceSinglePass = true;
+      for (const k of ['map', 'normalMap', 'roughnessMap', 'metalnessMap', 'emissiveMap', 'aoMap']) {
+        const t = m[k];
+        if (!max_texture || !t || !t.image || seen.has(t)) continue;
+        seen.add(t);
+        const f = max_texture / Math.max(t.image.width, t.image.height);
+        if (f >= 1) continue;
+        const c = new OffscreenCanvas(Math.round(t.image.width * f), Math.round(t.image.height * f));
+        c.getContext('2d').drawImage(t.image, 0, 0, c.width, c.height);
+        t.image = c;
+        t.needsUpdate = true;
+      }
+    }
+  });
+}
+
 window.harness = {
   // Fetch a GLB (not timed), then parse it and draw its first frame (timed: decode, shader
   // compile, texture upload up to a finished frame).  Also what three.js drew and what it holds.
-  async load({ name, url }) {
+  // tweaks: see tweak() (an experiment, not what users get).
+  async load({ name, url, tweaks }) {
     const buf = await bytesOf(url);
     const t0 = performance.now();
     const gltf = await C.parseGLB(loader, buf);
+    if (tweaks) tweak(gltf, tweaks);
     const t1 = performance.now();
     const m = { gltf, stage: C.makeStage(gltf, W / H), bones: C.waveBones(gltf) };
     const drawn = draw(m);
