@@ -10,13 +10,14 @@ meshopt-compressed (:mod:`~pipeline.gltf.extensions.ext_meshopt_compression`).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
 from pipeline.gltf import extensions
-from pipeline.gltf.asset import Asset, Material, Mesh, Node, TextureRef
+from pipeline.gltf.asset import Asset, Material, Mesh, Node, Primitive, TextureRef
 from pipeline.gltf.extensions import ext_meshopt_compression, khr_mesh_quantization
 from pipeline.gltf.reader import COMPONENT_DTYPES
 
@@ -102,7 +103,8 @@ def to_document(asset: Asset, encoding: MeshEncoding = MeshEncoding()) -> tuple[
         doc["scenes"] = asset.scenes
         doc["scene"] = asset.scene if asset.scene is not None else 0
     doc["nodes"] = [_write_node(n, grids.nodes.get(i) if grids else None) for i, n in enumerate(asset.nodes)]
-    doc["meshes"] = [_write_mesh(w, m, grids.grids.get(i) if grids else None, grids is not None) for i, m in enumerate(asset.meshes)]
+    blend = {i: mat.alpha_mode == "BLEND" for i, mat in enumerate(asset.materials)}
+    doc["meshes"] = [_write_mesh(w, m, grids.grids.get(i) if grids else None, grids is not None, blend) for i, m in enumerate(asset.meshes)]
     doc["materials"] = [_write_material(m) for m in asset.materials]
     doc["textures"] = [_clean({"source": t.source, "sampler": t.sampler, "name": t.name, "extras": t.extras, "extensions": t.extensions}) for t in asset.textures]
     doc["images"] = [_clean({"bufferView": w.view(im.data), "mimeType": im.mime_type, "name": im.name, "extras": im.extras}) for im in asset.images]
@@ -175,14 +177,18 @@ def _write_node(n: Node, grid: np.ndarray | None = None) -> dict:
     return _clean(d)
 
 
-def _write_mesh(w: _Writer, m: Mesh, grid: np.ndarray | None, quantize: bool) -> dict:
+def _write_mesh(w: _Writer, m: Mesh, grid: np.ndarray | None, quantize: bool, blend: dict[int, bool]) -> dict:
     """Primitives with the smallest index type that fits; morph target names in extras.
 
-    ``quantize`` stores attributes as :mod:`~pipeline.gltf.extensions.khr_mesh_quantization`
-    says, positions on ``grid`` when there is one.
+    ``quantize`` reorders vertices and triangles (:func:`_reordered`; ``blend`` says which
+    materials draw in triangle order) and stores attributes as
+    :mod:`~pipeline.gltf.extensions.khr_mesh_quantization` says, positions on ``grid``
+    when there is one.
     """
     prims = []
     for p in m.primitives:
+        if quantize:
+            p = _reordered(p, blend.get(p.material, False))
         stored = _stored_attributes(p.attributes, grid, quantize)
         attrs = {name: w.accessor(arr, target=34962, minmax=(name == "POSITION"), normalized=norm) for name, (arr, norm) in stored.items()}
         d = {"attributes": attrs}
@@ -203,6 +209,24 @@ def _write_mesh(w: _Writer, m: Mesh, grid: np.ndarray | None, quantize: bool) ->
     if m.target_names:
         extras["targetNames"] = list(m.target_names)
     return _clean({"name": m.name, "primitives": prims, "weights": m.weights, "extras": extras, "extensions": m.extensions})
+
+
+def _reordered(p: Primitive, blend: bool) -> Primitive:
+    """The primitive with vertices in first-use order and triangles in vertex-cache order
+    within each ``merged_from`` part (whole if it has none), except under a BLEND
+    material, whose triangle order is its draw order.  Same mesh; smaller once encoded."""
+    if p.mode != 4 or p.indices is None or not len(p.indices):
+        return p
+    parts = p.extras.get("merged_from") or [{"first_triangle": 0, "triangles": p.triangle_count}]
+    ranges = [(int(s.get("first_triangle", 0)), int(s.get("triangles", 0))) for s in parts if isinstance(s, dict)]
+    if blend or sum(c for _, c in ranges) != p.triangle_count:
+        ranges = []
+    indices, order = ext_meshopt_compression.vertex_order(p.indices[: 3 * p.triangle_count], p.vertex_count, ranges)
+    out = copy.copy(p)
+    out.attributes = {k: v[order] for k, v in p.attributes.items()}
+    out.targets = [{k: v[order] for k, v in t.items()} for t in p.targets]
+    out.indices = indices
+    return out
 
 
 def _stored_attributes(attributes: dict[str, np.ndarray], grid: np.ndarray | None, quantize: bool) -> dict[str, tuple[np.ndarray, bool]]:

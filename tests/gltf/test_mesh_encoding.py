@@ -2,7 +2,7 @@
 
 The bounds asserted are the ones :mod:`pipeline.gltf.extensions.khr_mesh_quantization`
 states; meshopt must give back exactly what was quantized (triangles may be rotated,
-never rewound).
+never rewound).  Both encodings reorder vertices, so vertices are matched by place.
 """
 
 import json
@@ -32,6 +32,16 @@ def _step(asset, bits=14) -> float:
     return float(np.ptp(pts, axis=0).max()) / (2**bits - 1)
 
 
+def _match(a, b) -> np.ndarray:
+    """``order[k]``: the vertex of ``a``'s first draw that ``b``'s vertex ``k`` is (nearest at rest)."""
+    from scipy.spatial import cKDTree
+
+    pa, pb = posed_positions(a, a.submeshes()[0]), posed_positions(b, b.submeshes()[0])
+    dist, order = cKDTree(pa).query(pb)
+    assert dist.max() < 1e-3 and len(set(order)) == len(order)
+    return order
+
+
 def _rotations(tris: np.ndarray) -> np.ndarray:
     """Each triangle rotated to start at its smallest index (winding kept)."""
     k = tris.argmin(axis=1)[:, None]
@@ -53,10 +63,11 @@ def test_skinned_morphed_positions_within_half_a_step(tmp_path, encoding):
     c, s = np.cos(0.6), np.sin(0.6)
     bent = {2: a.nodes[2].local_matrix() @ np.array([[1, 0, 0, 0], [0, c, -s, 0], [0, s, c, 0], [0, 0, 0, 1.0]])}
     sm_a, sm_b = a.submeshes()[0], b.submeshes()[0]
+    order = _match(a, b)
     for morphs, bound in [(None, 0.5), ({"bulge": 1.0}, 1.0)]:
-        err = np.abs(posed_positions(a, sm_a, None, morphs) - posed_positions(b, sm_b, None, morphs)).max()
+        err = np.abs(posed_positions(a, sm_a, None, morphs)[order] - posed_positions(b, sm_b, None, morphs)).max()
         assert err <= bound * step * 1.01, (morphs, err / step)
-    err = np.linalg.norm(posed_positions(a, sm_a, a.world_matrices(bent)) - posed_positions(b, sm_b, b.world_matrices(bent)), axis=1).max()
+    err = np.linalg.norm(posed_positions(a, sm_a, a.world_matrices(bent))[order] - posed_positions(b, sm_b, b.world_matrices(bent)), axis=1).max()
     assert err <= np.sqrt(3) / 2 * step * 1.01, err / step
     assert not np.allclose(b.meshes[0].primitives[0].positions, a.meshes[0].primitives[0].positions, atol=1e-3), "positions were not quantized"
 
@@ -73,9 +84,12 @@ def test_attribute_bounds_and_unit_weights(tmp_path):
     p.attributes["JOINTS_0"] = np.tile(np.array([[0, 1, 0, 0]], np.uint16), (p.vertex_count, 1))
     b, path = _roundtrip(a, QUANT, tmp_path)
     q = b.meshes[0].primitives[0]
-    assert np.abs(q.attributes["NORMAL"] - p.attributes["NORMAL"]).max() <= 0.5 / 127 + 1e-6
-    assert np.abs(q.attributes["TEXCOORD_0"] - p.attributes["TEXCOORD_0"]).max() <= 0.5 / 65535 + 1e-7
-    assert np.abs(q.attributes["WEIGHTS_0"] - p.attributes["WEIGHTS_0"]).max() <= 2.5 / 255 + 1e-6
+    order = _match(a, b)
+    assert np.abs(q.attributes["NORMAL"] - p.attributes["NORMAL"][order]).max() <= 0.5 / 127 + 1e-6
+    assert np.abs(q.attributes["TEXCOORD_0"] - p.attributes["TEXCOORD_0"][order]).max() <= 0.5 / 65535 + 1e-7
+    assert np.abs(q.attributes["WEIGHTS_0"] - p.attributes["WEIGHTS_0"][order]).max() <= 2.5 / 255 + 1e-6
+    assert np.array_equal(q.attributes["JOINTS_0"], p.attributes["JOINTS_0"][order])
+    assert np.array_equal(np.sort(_rotations(order[q.triangles()]), axis=0), np.sort(_rotations(p.triangles()), axis=0)), "same triangles, same winding"
     doc, blob = glb_parts(path.read_bytes())
     acc = doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["WEIGHTS_0"]]
     view = doc["bufferViews"][acc["bufferView"]]
@@ -107,8 +121,9 @@ def test_unskinned_grid_goes_into_the_node_unless_it_has_children(tmp_path):
     b, path = _roundtrip(a, QUANT, tmp_path)
     wa, wb = a.world_matrices(), b.world_matrices()
     for sa, sb in zip(a.submeshes(), b.submeshes()):
-        pa = posed_positions(a, sa, wa)
-        assert np.abs(pa - posed_positions(b, sb, wb)).max() <= 0.5 * _step(a) * 1.01
+        pa, pb = posed_positions(a, sa, wa), posed_positions(b, sb, wb)
+        near = np.abs(pa[:, None, :] - pb[None, :, :]).max(axis=2).min(axis=0)
+        assert near.max() <= 0.5 * _step(a) * 1.01
     assert np.allclose(wb[2], wa[2]), "the child of a mesh node keeps its place"
     doc, _ = glb_parts(path.read_bytes())
     types = [doc["accessors"][m["primitives"][0]["attributes"]["POSITION"]]["componentType"] for m in doc["meshes"]]
@@ -132,7 +147,29 @@ def test_same_asset_same_bytes_and_gltf_json_too(tmp_path):
     b, path = _roundtrip(a, MESHOPT, tmp_path, "out.gltf")
     doc = json.loads(path.read_text())
     assert doc["buffers"][0]["uri"].startswith("data:") and "uri" not in doc["buffers"][1]
-    assert np.array_equal(b.meshes[0].primitives[0].attributes["JOINTS_0"], a.meshes[0].primitives[0].attributes["JOINTS_0"])
+    assert np.array_equal(b.meshes[0].primitives[0].attributes["JOINTS_0"], a.meshes[0].primitives[0].attributes["JOINTS_0"][_match(a, b)])
+
+
+def test_reordering_keeps_merged_parts_and_blend_draw_order(tmp_path):
+    """Triangles move only inside each merged part; a BLEND primitive keeps its draw order."""
+    a = skinned_strip()
+    p = a.meshes[0].primitives[0]
+    half = p.triangle_count // 2
+    p.indices = p.triangles()[np.random.default_rng(1).permutation(p.triangle_count)].reshape(-1)
+    p.extras["merged_from"] = [{"name": "x", "first_triangle": 0, "triangles": half}, {"name": "y", "first_triangle": half, "triangles": p.triangle_count - half}]
+    kept = p.indices.copy()
+    for blend in (False, True):
+        a.materials[0].alpha_mode = "BLEND" if blend else "OPAQUE"
+        b, _ = _roundtrip(a, MESHOPT, tmp_path, f"{blend}.glb")
+        assert np.array_equal(p.indices, kept), "writing leaves the asset as it was"
+        got = _rotations(_match(a, b)[b.meshes[0].primitives[0].triangles()])
+        want = _rotations(p.triangles())
+        if blend:
+            assert np.array_equal(got, want)
+        else:
+            assert not np.array_equal(got, want), "opaque triangles were reordered for the vertex cache"
+            for lo, hi in ((0, half), (half, p.triangle_count)):
+                assert np.array_equal(np.sort(got[lo:hi], axis=0), np.sort(want[lo:hi], axis=0))
 
 
 def test_default_writes_floats_and_no_extension():

@@ -11,7 +11,9 @@ Written: when the writer is asked for ``mesh = "meshopt"``
 does: every accessor's buffer view (vertex attributes, morph deltas, indices, inverse
 bind matrices, animation keys) is encoded into the GLB's buffer 0, and the view points
 into a fallback buffer 1 with no data (``fallback: true``), so the extension is required.
-Images are left as they are (they are already compressed).  Vertex codec version 0 (the
+Images are left as they are (they are already compressed).  Before quantizing, the
+writer reorders each primitive with :func:`vertex_order` (as gltfpack does), which both
+compresses better and draws faster.  Vertex codec version 0 (the
 one EXT_meshopt_compression defines), index codec version 1; no filters, so decoding
 gives back exactly the bytes encoded.  Views whose element is not a multiple of 4 bytes
 (which the vertex codec cannot take) stay uncompressed.
@@ -68,6 +70,33 @@ def decode(ext: dict, data: bytes) -> bytes:
     except RuntimeError as e:
         raise ValueError(str(e)) from None
     return np.ascontiguousarray(raw).tobytes()
+
+
+def vertex_order(indices: np.ndarray, vertex_count: int, ranges: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """``(new indices, order)``: triangles reordered for the GPU's vertex cache, vertices by first use.
+
+    Triangles move only inside each ``(first triangle, count)`` range, so ranges that
+    mean something stay whole (``merge``'s ``merged_from`` parts); no range keeps the
+    triangle order (a BLEND primitive draws in it).  ``order[k]`` is the old index of new
+    vertex ``k``; vertices no triangle uses go last, kept.
+    """
+    import meshoptimizer
+
+    idx = np.array(indices, dtype=np.uint32)  # a copy: the asset is not the writer's to change
+    for first, count in ranges:
+        part = np.ascontiguousarray(idx[3 * first : 3 * (first + count)])
+        out = np.zeros_like(part)
+        meshoptimizer.optimize_vertex_cache(out, part, len(part), vertex_count)
+        idx[3 * first : 3 * (first + count)] = out
+    remap = np.zeros(vertex_count, np.uint32)
+    meshoptimizer.optimize_vertex_fetch_remap(remap, idx, len(idx), vertex_count)
+    used = remap != np.iinfo(np.uint32).max
+    order = np.empty(vertex_count, np.int64)
+    order[remap[used]] = np.flatnonzero(used)
+    order[int(used.sum()) :] = np.flatnonzero(~used)
+    new = np.empty(vertex_count, np.int64)
+    new[order] = np.arange(vertex_count)
+    return new[idx].astype(np.uint32), order
 
 
 def _modes(doc: dict) -> dict[int, tuple[str, int, int]]:
