@@ -233,12 +233,14 @@ def _read_textures(r: _Reader, asset: Asset) -> None:
 
 
 def _read_materials(r: _Reader, asset: Asset) -> None:
-    """Materials (texture references were checked against the texture list)."""
+    """Materials (texture references were checked against the texture list); factors as floats,
+    defaults too: pyrender reads an integer colour as 0..255, so a file that left
+    ``baseColorFactor`` out (its default) rendered BLEND and MASK parts at 1/255."""
     for m in r.doc.get("materials", []):
         pbr = m.get("pbrMetallicRoughness", {}) or {}
         mat = Material(
             name=m.get("name"),
-            base_color_factor=tuple(pbr.get("baseColorFactor", (1, 1, 1, 1))),
+            base_color_factor=tuple(float(x) for x in pbr.get("baseColorFactor", (1, 1, 1, 1))),
             base_color_texture=_texref(pbr.get("baseColorTexture")),
             metallic_factor=float(pbr.get("metallicFactor", 1.0)),
             roughness_factor=float(pbr.get("roughnessFactor", 1.0)),
@@ -246,7 +248,7 @@ def _read_materials(r: _Reader, asset: Asset) -> None:
             normal_texture=_texref(m.get("normalTexture")),
             occlusion_texture=_texref(m.get("occlusionTexture")),
             emissive_texture=_texref(m.get("emissiveTexture")),
-            emissive_factor=tuple(m.get("emissiveFactor", (0, 0, 0))),
+            emissive_factor=tuple(float(x) for x in m.get("emissiveFactor", (0, 0, 0))),
             alpha_mode=m.get("alphaMode", "OPAQUE"),
             alpha_cutoff=float(m.get("alphaCutoff", 0.5)),
             double_sided=bool(m.get("doubleSided", False)),

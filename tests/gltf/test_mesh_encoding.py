@@ -214,3 +214,15 @@ def test_makehuman_meshopt_is_valid_and_smaller(validator_ready, makehuman_path,
     assert packed.stat().st_size - image_bytes < 0.4 * (plain.stat().st_size - image_bytes)
     b = gltf_io.load(packed)
     assert [len(p.targets) for m in b.meshes for p in m.primitives] == [len(p.targets) for m in a.meshes for p in m.primitives]
+
+
+def test_default_factors_left_out_read_back_as_floats(tmp_path):
+    """The writer leaves default factors out; they must come back as floats (pyrender reads an
+    integer colour as 0..255, which drew BLEND/MASK parts black after a round trip)."""
+    a = box_asset()
+    a.materials[0].alpha_mode = "BLEND"
+    b, path = _roundtrip(a, MeshEncoding(), tmp_path)
+    doc, _ = glb_parts(path.read_bytes())
+    assert "pbrMetallicRoughness" not in doc["materials"][0]
+    m = b.materials[0]
+    assert all(isinstance(x, float) for x in (*m.base_color_factor, *m.emissive_factor))
