@@ -89,6 +89,63 @@ def test_broken_documents_name_the_validator_code(tmp_path, parts, edit, code):
     assert _code(tmp_path, parts, edit) == code
 
 
+def _bound(key: str, c: int, value: float):
+    return lambda d, b: d["accessors"][0][key].__setitem__(c, value)
+
+
+_MIN0 = np.float32(-0.1)  # POSITION min x of the strip, as stored
+_BELOW = float(np.nextafter(_MIN0, np.float32(-1)))  # the next float32 down
+BOUNDS = [
+    # declared as a short decimal that rounds to the stored float32 (gltfpack prints 9 digits)
+    (_bound("min", 0, -0.1), None),
+    (_bound("min", 0, float(_MIN0) + 0.49 * (_BELOW - float(_MIN0))), None),
+    (_bound("min", 0, float(_MIN0) + 0.51 * (_BELOW - float(_MIN0))), "ACCESSOR_MIN_MISMATCH"),
+    (_bound("min", 0, _BELOW), "ACCESSOR_MIN_MISMATCH"),
+    # halfway between two float32s rounds to the even one: -0.1f is odd, 1.0f even
+    (_bound("min", 0, (float(_MIN0) + _BELOW) / 2), "ACCESSOR_MIN_MISMATCH"),
+    (_bound("max", 1, 1 + 2**-24), None),
+    (_bound("max", 1, float(np.nextafter(1 + 2**-24, 2))), "ACCESSOR_MAX_MISMATCH"),
+    (_bound("min", 0, -1e39), "ACCESSOR_MIN_MISMATCH"),  # beyond float32: infinity
+    # integer accessors (5: UNSIGNED_SHORT indices, 3: UNSIGNED_BYTE joints): integers that fit
+    (lambda d, b: d["accessors"][5].update(min=[0.0]), None),
+    (lambda d, b: d["accessors"][5].update(min=[0.5]), "ARRAY_TYPE_MISMATCH"),
+    (lambda d, b: d["accessors"][5].update(min=[-1]), "INVALID_GL_VALUE"),
+    (lambda d, b: d["accessors"][3].update(min=[0, 0, 0, 1e-7]), "ARRAY_TYPE_MISMATCH"),
+    (lambda d, b: d["accessors"][5].update(min=[1]), "ACCESSOR_MIN_MISMATCH"),
+]
+BOUND_IDS = ["decimal", "under-half-ulp", "over-half-ulp", "one-ulp", "tie-to-odd", "tie-to-even", "over-tie", "overflow", "int-as-float", "int-fraction", "int-range", "int-tiny", "int-off"]
+
+
+@pytest.mark.parametrize("edit, code", BOUNDS, ids=BOUND_IDS)
+def test_float_bounds_compare_as_float32_and_integer_bounds_exactly(tmp_path, parts, edit, code):
+    """Declared bounds are read as the validator reads them: float32-rounded, or integers of the type."""
+    assert parts[0]["accessors"][0]["min"][0] == float(_MIN0) and parts[0]["accessors"][0]["max"][1] == 1.0
+    if code is None:
+        _load(tmp_path, parts, edit)
+    else:
+        assert _code(tmp_path, parts, edit) == code
+
+
+def test_bounds_verdicts_are_the_validators(tmp_path, parts):
+    """Each case above gets the same verdict and code from the Khronos validator (skips without it)."""
+    from pipeline.gltf.validator import ValidatorUnavailable, ensure_validator, validate_many
+
+    try:
+        ensure_validator()
+    except ValidatorUnavailable as e:
+        pytest.skip(f"Khronos glTF validator unavailable: {e}")
+    paths = []
+    for k, (edit, _) in enumerate(BOUNDS):
+        doc = copy.deepcopy(parts[0])
+        edit(doc, None)
+        paths.append(tmp_path / f"{BOUND_IDS[k]}.glb")
+        paths[-1].write_bytes(glb_bytes(doc, parts[1]))
+    # the validator adds ACCESSOR_ELEMENT_OUT_OF_*_BOUND beside a mismatch where data lie outside
+    # the declared bound (int-off); the loader stops at the mismatch, the first issue
+    found = [sorted({m["code"] for m in r["messages"] if m["severity"] == 0}) for r in validate_many(paths)]
+    assert found == [[] if code is None else sorted({code, "ACCESSOR_ELEMENT_OUT_OF_MIN_BOUND"} if k == BOUND_IDS.index("int-off") else {code}) for k, (_, code) in enumerate(BOUNDS)]
+
+
 def test_weights_must_sum_to_one(tmp_path, parts):
     doc, blob = parts
     prim = doc["meshes"][0]["primitives"][0]

@@ -53,6 +53,19 @@ def test_packed_strip_decodes_to_the_same_mesh(gltfpack, tmp_path):
     assert not {"EXT_meshopt_compression", "KHR_mesh_quantization"} & set(json.dumps(out).split('"'))
 
 
+@pytest.mark.parametrize("flags", [["-noq"], [], ["-c"]], ids=["float", "quantized", "meshopt"])
+def test_packed_reference_loads_with_gltfpacks_rounded_bounds(gltfpack, reference_path, tmp_path, flags):
+    """gltfpack prints float bounds with 9 digits (-0.649850965 for the float32 -0.6498509645...);
+    they name the stored float32, so the file loads, as the validator accepts it."""
+    packed = _pack(gltfpack, reference_path, tmp_path / "packed.glb", "-si", "0.4742", *flags)
+    doc, _ = glb_parts(packed.read_bytes())
+    floats = [a for a in doc["accessors"] if a["componentType"] == 5126 and "min" in a]
+    if flags == ["-noq"]:  # the case that was refused: bounds not exactly the float32 data's
+        assert any(np.float32(v).item() != v for a in floats for v in a["min"] + a["max"])
+    a = gltf_io.load(packed)
+    assert measure(a)["totals"]["triangles"] > 0
+
+
 def test_packed_makehuman_renders_like_the_source_and_saves_valid(gltfpack, makehuman_path, tmp_path):
     """Quantized UVs come with KHR_texture_transform: the renderer must apply it (the irises went blank)."""
     from pipeline.gltf.validator import ValidatorUnavailable, validate

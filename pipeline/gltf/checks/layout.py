@@ -181,6 +181,8 @@ def _accessor(d: Doc, i: int, a: dict, longest_backed: int | None) -> None:
     for key in ("min", "max"):
         if key in a and len(a[key]) != ncomp:
             raise d.err(f"{place}.{key}", "ARRAY_LENGTH_NOT_IN_LIST", f"{len(a[key])} values for a {kind} accessor")
+        if key in a and ctype != F:
+            _integer_bounds(d, f"{place}.{key}", a[key], ctype)
     if "bufferView" in a:
         _fits(d, place, a["bufferView"], a.get("byteOffset", 0), count, size, size * ncomp)
     else:
@@ -190,6 +192,22 @@ def _accessor(d: Doc, i: int, a: dict, longest_backed: int | None) -> None:
             raise d.err(f"{place}.count", "AVATAR_ACCESSOR_COUNT_UNBACKED", f"count {count} with no bufferView is longer than any accessor with data ({longest_backed})")
     if "sparse" in a:
         _sparse(d, place + ".sparse", a["sparse"], count, size, size * ncomp)
+
+
+def _integer_bounds(d: Doc, place: str, values: list, ctype: int) -> None:
+    """An integer accessor's min or max holds integers its component type can store.
+
+    The validator reads them as such (``getGlIntList``) before comparing them with the data,
+    so ``0.5`` is ARRAY_TYPE_MISMATCH and ``-1`` on an unsigned type INVALID_GL_VALUE, never
+    a min/max mismatch; ``2.0`` is the integer 2.
+    """
+    bits = 8 * COMPONENT_SIZE[ctype]
+    low, high = (0, 2**bits - 1) if ctype in (UB, US, UI) else (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
+    for k, v in enumerate(values):
+        if v != int(v):
+            raise d.err(f"{place}[{k}]", "ARRAY_TYPE_MISMATCH", f"{v} is not an integer")
+        if not low <= v <= high:
+            raise d.err(f"{place}[{k}]", "INVALID_GL_VALUE", f"{v} does not fit {COMPONENT_NAMES[ctype]}")
 
 
 def _fits(d: Doc, place: str, vi: int, offset: int, count: int, size: int, elem: int) -> None:

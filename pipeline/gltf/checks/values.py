@@ -29,6 +29,12 @@ def _first(mask: np.ndarray) -> int:
 def raw(d: Doc, place: str, ai: int, a: dict, out: np.ndarray, bounds: bool = True) -> None:
     """Stored values of accessor ``ai`` (used at ``place``) before normalisation: finite, min/max exact.
 
+    A float accessor's declared min/max are rounded to float32 (to nearest, ties to even)
+    before the exact comparison, as the validator reads them (``getFloatList(...,
+    singlePrecision: true)``): writers such as gltfpack print bounds with 9 significant
+    digits, which name the float32 value without being its exact decimal expansion.  No
+    other tolerance: a bound that rounds to a different float32 is refused.  Integer
+    accessors' bounds are compared exactly, on the stored (not normalised) values.
     ``bounds=False`` for values decoded from a lossy codec (Draco quantizes), whose declared
     min/max describe the data before compression; the validator cannot check those either.
     """
@@ -40,7 +46,11 @@ def raw(d: Doc, place: str, ai: int, a: dict, out: np.ndarray, bounds: bool = Tr
     for key, reduce in (("min", np.min), ("max", np.max)):
         if key in a:  # reduced only where declared: most accessors declare no bounds
             actual = reduce(out, axis=0)
-            bad = np.flatnonzero(np.asarray(a[key], dtype=np.float64) != actual.astype(np.float64))
+            declared = np.asarray(a[key], dtype=np.float64)
+            if out.dtype.kind == "f":
+                with np.errstate(over="ignore"):  # beyond float32 range is infinity, as in the validator
+                    declared = declared.astype(np.float32)
+            bad = np.flatnonzero(declared.astype(np.float64) != actual.astype(np.float64))
             if len(bad):
                 c = int(bad[0])
                 raise d.err(place, f"ACCESSOR_{key.upper()}_MISMATCH", f"accessors[{ai}].{key}[{c}] is {a[key][c]} but the data's {key} is {actual[c].item()}")
