@@ -36,27 +36,21 @@ from pipeline.gltf.stats import totals
 from pipeline.mesh.decimation import DecimationError, decimate_primitive
 from pipeline.ops import decimate
 from pipeline.ops import guarded_decimate as gd
-from pipeline.ops.base import OpContext, OpError, StepOptions
-from pipeline.render.coverage import COVERAGE_SIZE, coverage  # pyrender itself is imported only when rendering
+from pipeline.ops.base import OpContext, OpError, Salience, StepOptions
+from pipeline.render.coverage import coverage  # pyrender itself is imported only when rendering
 
 NAME = "fit_budget"
 _DECIMATE = decimate.Options.model_fields
 
 
-class Options(StepOptions):
+class Options(StepOptions, Salience):
     """Options of ``fit_budget``."""
 
     op: Literal["fit_budget"] = Field(description="Decimate the selected parts so the whole avatar fits a triangle budget.")
     triangles: int | None = Field(None, gt=0, description="Triangle budget for the whole avatar (all parts, selected or not).")
     preset: str | None = Field(None, description="Take the budget from this preset's triangle limit (e.g. vrchat-pc-good).")
     margin: float = Field(0.01, ge=0, lt=0.5, description="Aim this fraction under the budget, for simplifier overshoot. Default 0.01.")
-    importance: dict[str, float] = Field(
-        default_factory=dict,
-        description="Selector (glob or `re:` on mesh name or node path, or `role:`) -> importance weight; the first matching entry wins. Default 1 for unmatched parts.",
-    )
-    default_importance: float = Field(1.0, gt=0, description="Importance of parts no `importance` entry matches. Default 1.")
     views: list[str] = Field(default_factory=lambda: ["face", "upper_body", "full"], description="Views whose visible pixels weight the allocation.")
-    coverage_size: int = Field(COVERAGE_SIZE, ge=32, le=2048, description="Resolution of the coverage renders in pixels. Default 256.")
     exponent: float = Field(0.5, ge=0, le=2, description="Exponent on pixels-per-triangle in the salience. 0 ignores coverage. Default 0.5.")
     min_ratio: float = Field(0.05, gt=0, le=1, description="No part is reduced below this fraction of its triangles. Default 0.05.")
     guarded: list[str] = Field(default_factory=list, description="Selectors of parts reduced under the silhouette guard (e.g. hair).")
@@ -101,13 +95,6 @@ def allocate(n: np.ndarray, salience: np.ndarray, available: float, min_ratio: f
         else:
             lo = lam
     return np.clip(lo * s, min_ratio, 1.0)
-
-
-def _importance(sm: SubMesh, options: Options, role: str) -> float:
-    for pattern, w in options.importance.items():
-        if names_match([sm.name, sm.node_path], pattern, role):
-            return float(w)
-    return options.default_importance
 
 
 def _is_guarded(sm: SubMesh, options: Options, role: str) -> bool:
@@ -167,7 +154,7 @@ def _salience(asset: Asset, parts: list[SubMesh], instances: dict, cov_px: dict[
     """
     n = np.array([asset.primitive(sm).triangle_count * instances[(sm.mesh, sm.primitive)] for sm in parts], dtype=np.float64)
     role = roles(asset)
-    imp = np.array([_importance(sm, options, role[sm.key].role) for sm in parts])
+    imp = np.array([options.importance_of(sm, role[sm.key].role) for sm in parts])
     px = np.array([cov_px[sm.name] for sm in parts], dtype=np.float64)
     density = (px + 1.0) / n
     sal = imp * density ** options.exponent

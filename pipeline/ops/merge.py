@@ -36,8 +36,9 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, PositiveFloat
 
+from pipeline.anim.posespec import PoseUnavailable, resolve_pose_spec
 from pipeline.gltf.asset import (
     AnimationChannel,
     AnimationSampler,
@@ -60,8 +61,11 @@ from pipeline.gltf.roles import roles
 from pipeline.gltf.stats import totals
 from pipeline.mesh.prune import prune
 from pipeline.mesh.tangents import vertex_tangents
-from pipeline.ops.base import OpContext, OpError, StepOptions
+from pipeline.ops.base import OpContext, OpError, Salience, StepOptions
+from pipeline.render.cameras import SUPERSAMPLE, VALIDATION_SIZE
+from pipeline.render.coverage import coverage_and_share  # pyrender itself is imported only when rendering
 from pipeline.texture import atlas as atl
+from pipeline.texture import texel_budget
 from pipeline.texture.images import encode_png
 
 NAME = "merge"
@@ -69,7 +73,12 @@ TRANSFORM_PATHS = ("translation", "rotation", "scale", "matrix")
 _ATLAS = atl.AtlasOptions  # the atlas defaults, defined once there (dataclass: class attributes)
 
 
-class Options(StepOptions):
+DEFAULT_VIEWS = ("face", "upper_body", "full")
+FACE_FIRST = {"role:head": 4.0, "role:eyes": 4.0, "role:eyelashes": 2.0, "role:eyebrows": 2.0, "role:teeth": 2.0, "role:tongue": 2.0}
+DEFAULT_VIEW_SIZE = VALIDATION_SIZE * SUPERSAMPLE  # the resolution views are judged at outside a recipe
+
+
+class Options(StepOptions, Salience):
     """Options of ``merge``."""
 
     op: Literal["merge"] = Field(description="Merge sub-meshes into one draw call per render state (alpha mode, double-sided, skinned).")
@@ -109,6 +118,32 @@ class Options(StepOptions):
         description="Boxed parts with more than this many times the texels per metre of the densest large part (the head's skin) are stored at "
         "the power-of-two density that brings them under it (eyelashes, eyes: seen only at deep mips, which otherwise reach past their gutter). "
         "0 disables. Default 2.",
+    )
+    texture_budget: PositiveFloat | Literal["source", "none"] = Field(
+        "source",
+        description="Texture memory the output may hold, in MiB as `texture_mb` counts it (RGBA8 + mips): `source` is the recipe "
+        "input's, so merging never grows it; `none` keeps every chart at full source density. Under a budget each chart's density follows "
+        "the pixels its parts cover in `views` times `importance` (see pipeline.texture.texel_budget); textures of parts left unmerged count against it. Default `source`.",
+    )
+    importance: dict[str, float] = Field(
+        default_factory=lambda: dict(FACE_FIRST),
+        description="Selector (glob or `re:` on mesh name or node path, or `role:`) -> weight on a part's seen pixels under a texture budget; "
+        "the first matching entry wins, unmatched parts take `default_importance`. Default: head and eyes 4, lashes, brows, teeth and tongue 2 "
+        "(the face carries the meaning); give `{}` to weigh every pixel alike.",
+    )
+    repeating: Literal["auto", "bake"] = Field(
+        "auto",
+        description="A part whose texture repeats over more than `box_max_tiles` tiles: `auto` leaves it unmerged with its own tile "
+        "(a draw call more) where that costs fewer texels than baking the pattern out at the density the views resolve on it; "
+        "`bake` always bakes it into the atlas. Default `auto`.",
+    )
+    views: list[str] | None = Field(
+        None, description="Views whose depth-tested coverage sets each part's texel density under a budget. Default: the recipe's validation views, else face, upper_body, full."
+    )
+    poses: list[str] | None = Field(
+        None,
+        description="Poses (validation pose specs) in which that coverage is measured; a part's demand is its most-seen view and pose. "
+        "Default: the recipe's validation poses, else rest. Poses this avatar cannot show (expr: without morphs) are skipped.",
     )
     rigid_attach: bool = Field(True, description="Weight non-skinned parts under a joint (glasses, hats) rigidly to that joint and merge them with the skinned parts. Default true.")
     alpha_double_sided: bool = Field(
@@ -521,13 +556,16 @@ def _atlas_key(state: tuple) -> tuple:
 
 
 # ---------------------------------------------------------------- stage: atlases
-def build_atlases(asset: Asset, parts: list[Part], groups: dict[tuple, list[int]], options: Options) -> dict[tuple, tuple[atl.Atlas, dict[str, int]]]:
+def build_atlases(
+    asset: Asset, parts: list[Part], groups: dict[tuple, list[int]], options: Options, ctx: OpContext | None = None, seen: dict | None = None
+) -> tuple[dict, dict]:
     """Pack the groups' materials into texture atlases and remap the parts' UVs onto them.
 
     Different materials can share a draw only through one set of textures.  There is
     one atlas per alpha mode (and cutoff), not one for all: at deep mips a chart's
     texels average with its neighbours', and an opaque neighbour's alpha would make a
-    blended cornea opaque.  The atlas images are added to ``asset`` as textures.
+    blended cornea opaque.  All atlases share one texture budget
+    (:mod:`pipeline.texture.texel_budget`).  The atlas images are added to ``asset`` as textures.
 
     Parameters
     ----------
@@ -539,28 +577,102 @@ def build_atlases(asset: Asset, parts: list[Part], groups: dict[tuple, list[int]
         Render-state groups (:func:`group_parts`).
     options : Options
         The atlas settings and ``mesh_name``; nothing is built when ``atlas`` is false.
+    ctx : OpContext, optional
+        The recipe input's texture memory and validation views, for the budget.
+    seen : dict, optional
+        :func:`seen_pixels` of the parts (measured here when a budget needs it).
 
     Returns
     -------
-    dict of tuple to (Atlas, dict of str to int)
-        Atlas key (:func:`_atlas_key`) -> the atlas and its slot -> texture index.
+    tuple of dict
+        Atlas key (:func:`_atlas_key`) -> (the atlas, its slot -> texture index), and
+        the budget's report (empty without a budget).
     """
     if not options.atlas:
-        return {}
+        return {}, {}
     opt = _atlas_options(options)
     by_alpha: dict[tuple, list[int]] = {}
     for key, idxs in groups.items():
         by_alpha.setdefault(_atlas_key(key), []).extend(idxs)
+    by_alpha = {k: sorted(v) for k, v in by_alpha.items()}
+    budget = _budget_bytes(asset, parts, options, ctx or OpContext())
+    if seen is None:
+        seen = seen_pixels(asset, [p.sm for p in parts], options, ctx or OpContext()) if budget is not None else {}
+    planned = {akey: _plan_atlas(asset, [parts[i] for i in idxs], opt, seen) for akey, idxs in by_alpha.items()}
+    layouts, report = _budget_layouts(planned, budget, options, ctx or OpContext())
     atlases = {}
     for akey, idxs in by_alpha.items():
-        idxs = sorted(idxs)
-        atlas = _build_atlas(asset, [parts[i] for i in idxs], opt)
+        atlas = atl.finish_atlas(asset, planned[akey], layouts.get(akey))
         needs_tangent = "normalTexture" in atlas.images
         for i, lay in zip(idxs, atlas.layouts):
             _apply_layout(parts[i], lay, needs_tangent)
         label = options.mesh_name if akey[0] == "OPAQUE" else f"{options.mesh_name}_{akey[0].lower()}"
         atlases[akey] = (atlas, _add_atlas_textures(asset, atlas, opaque_only=akey[0] == "OPAQUE", name=label))
-    return atlases
+    return atlases, report
+
+
+def _budget_bytes(asset: Asset, parts: list[Part], options: Options, ctx: OpContext) -> float | None:
+    """Bytes the atlases may hold: the budget less the textures of everything left unmerged (None: no budget)."""
+    if options.texture_budget == "none":
+        return None
+    if options.texture_budget == "source":
+        total = ctx.source_texture_bytes if ctx.source_texture_bytes is not None else totals(asset)["texture_bytes"]
+    else:
+        total = float(options.texture_budget) * 2**20
+    merged = {p.sm.key for p in parts}
+    kept = totals(asset, [sm for sm in asset.submeshes() if sm.key not in merged])["texture_bytes"]
+    return max(float(total) - kept, 0.0)
+
+
+def seen_pixels(asset: Asset, subs: list[SubMesh], options: Options, ctx: OpContext) -> dict[tuple, tuple[tuple[float, float], ...]]:
+    """Per part and (pose, view): importance-weighted visible pixels and the share of its surface in view."""
+    views = list(options.views or ctx.views or DEFAULT_VIEWS)
+    per_pose = []
+    for i, spec in enumerate(options.poses or ctx.poses or ["rest"]):
+        try:
+            world, morphs = resolve_pose_spec(asset, spec, place=f"merge.poses[{i}]", bone_map=ctx.bone_map)
+        except PoseUnavailable:
+            continue
+        cov, share = coverage_and_share(asset, views, options.coverage_size, subs=subs, world=world, morphs=morphs)
+        per_pose += [(cov[v], share[v]) for v in views]
+    role = roles(asset)
+    # pixels as the views resolve them: validation renders at size x supersample
+    zoom = (ctx.view_size or DEFAULT_VIEW_SIZE) ** 2 / options.coverage_size**2
+    imp = {sm.key: zoom * options.importance_of(sm, role[sm.key].role) for sm in subs}
+    return {sm.key: tuple((imp[sm.key] * c.get(sm.name, 0), a.get(sm.name, 0.0)) for c, a in per_pose) for sm in subs}
+
+
+def _plan_atlas(asset: Asset, aparts: list[Part], opt: atl.AtlasOptions, seen: dict) -> atl.PlannedAtlas:
+    """Plan one atlas over ``aparts`` (all their UV sets); an atlas failure is the user's to fix."""
+    items = []
+    for p in aparts:
+        uvs = {int(k.split("_")[1]): p.attrs[k] for k in p.attrs if k.startswith("TEXCOORD_")}
+        items.append(atl.AtlasPart(p.sm.name, p.material, p.material_index, p.triangles, p.attrs["POSITION"], uvs, seen.get(p.sm.key, ())))
+    try:
+        return atl.plan_atlas(asset, items, opt)
+    except atl.AtlasError as e:
+        raise OpError(f"merge: {e}") from None
+
+
+def _budget_layouts(planned: dict, budget: float | None, options: Options, ctx: OpContext) -> tuple[dict, dict]:
+    """Each atlas's layout under the shared budget, and the budget's report row."""
+    keys = [k for k, p in planned.items() if not atl.factors_only(p)]
+    if budget is None or not keys:
+        return {}, {}
+    try:
+        lays, used, within = texel_budget.allocate([planned[k] for k in keys], budget)
+    except atl.AtlasError as e:
+        raise OpError(f"merge: {e}") from None
+    report = {
+        "budget_mb": round(budget / 2**20, 3),
+        "atlases_mb": round(used / 2**20, 3),
+        "within": within,
+        "views": list(options.views or ctx.views or DEFAULT_VIEWS),
+        "poses": list(options.poses or ctx.poses or ["rest"]),
+    }
+    if not within:
+        report["warnings"] = [f"texture budget {budget / 2**20:.2f} MiB not met: the atlases need {used / 2**20:.2f} MiB at the smallest density"]
+    return dict(zip(keys, lays)), report
 
 
 def _atlas_options(options: Options) -> atl.AtlasOptions:
@@ -576,18 +688,6 @@ def _atlas_options(options: Options) -> atl.AtlasOptions:
         mip_align=options.mip_align,
         overdense=options.overdense,
     )
-
-
-def _build_atlas(asset: Asset, aparts: list[Part], opt: atl.AtlasOptions) -> atl.Atlas:
-    """One atlas over ``aparts`` (all their UV sets); an atlas failure is the user's to fix."""
-    items = []
-    for p in aparts:
-        uvs = {int(k.split("_")[1]): p.attrs[k] for k in p.attrs if k.startswith("TEXCOORD_")}
-        items.append(atl.AtlasPart(p.sm.name, p.material, p.material_index, p.triangles, p.attrs["POSITION"], uvs))
-    try:
-        return atl.build_atlas(asset, items, opt)
-    except atl.AtlasError as e:
-        raise OpError(f"merge: {e}") from None
 
 
 def _apply_layout(p: Part, lay: atl.PartLayout, needs_tangent: bool) -> None:
@@ -1008,6 +1108,21 @@ def _unpinned(asset: Asset, targets: list[SubMesh], atlas: bool) -> tuple[list[S
     return keep, left
 
 
+def _own_tiles(asset: Asset, targets: list[SubMesh], seen: dict, options: Options) -> tuple[list[SubMesh], list[dict]]:
+    """Leave out repeating parts whose own tile costs fewer texels than baking them (``repeating = "auto"``)."""
+    if not options.atlas or options.repeating != "auto":
+        return targets, []
+    keep, left = [], []
+    for sm in targets:
+        d = texel_budget.tile_or_bake(asset, sm, seen.get(sm.key, ()), options.box_max_tiles)
+        if d is not None and d["keep_tile"]:
+            left.append({"part": sm.name, "reason": f"its texture repeats over {d['tiles']} tiles: its own tile ({d['tile_texels']:,} texels) costs less than "
+                         f"baking it out at the density the views resolve ({d['bake_texels']:,} texels), for a draw call more"})
+        else:
+            keep.append(sm)
+    return keep, left
+
+
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
     """Merge the selected sub-meshes into one draw call per render state.
 
@@ -1020,7 +1135,7 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     options : Options
         The step's options.
     ctx : OpContext
-        Unused; part of the op protocol (:mod:`pipeline.ops.base`).
+        The recipe input's texture memory and validation views (the texture budget's defaults).
 
     Returns
     -------
@@ -1030,15 +1145,17 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     """
     before = totals(asset)
     targets, pinned = _unpinned(asset, targets, options.atlas)
+    seen = seen_pixels(asset, targets, options, ctx) if options.atlas and (options.texture_budget != "none" or options.repeating == "auto") else {}
+    targets, tiles = _own_tiles(asset, targets, seen, options)
     parts, skipped = classify_parts(asset, targets, options.rigid_attach)
-    skipped = pinned + skipped
+    skipped = pinned + tiles + skipped
     if len(parts) < 2:  # one part alone would only be re-baked into an atlas of its own
         return {"merged": 0, "skipped": skipped, "draw_calls_before": before["draw_calls"], "draw_calls_after": before["draw_calls"]}
     jl = merged_joints(asset, parts)
     notes = attach_rigid_parts(asset, parts, jl)
     notes += bake_parts(asset, parts, jl)
     groups = group_parts(parts, by_material=not options.atlas, alpha_double_sided=options.alpha_double_sided)
-    atlases = build_atlases(asset, parts, groups, options)
+    atlases, budget = build_atlases(asset, parts, groups, options, ctx, seen)
     prims = build_primitives(asset, parts, groups, atlases, options.mesh_name)
     info = add_merged_meshes(asset, parts, prims, jl, options.mesh_name)
     removed = retire_merged_nodes(asset, parts)
@@ -1049,6 +1166,9 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
     metrics.update({f"{k}_{when}": t[k] for k in ("draw_calls", "materials", "texture_bytes") for when, t in (("before", before), ("after", after))})
     metrics.update({"groups": info, "skipped": skipped, "notes": notes, "nodes_removed": removed})
     metrics.update(_atlas_metrics(atlases))
+    if budget:
+        metrics["texture_budget"] = {k: v for k, v in budget.items() if k != "warnings"}
+        metrics["warnings"] = budget.get("warnings", [])
     return metrics
 
 

@@ -107,7 +107,11 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool, me
     summary: list[str] = []  # printed once the run has finished (see the module docstring)
     log = summary.append
     log(_summary_line("input:", report["input"]))
-    ctx = OpContext(out_dir=staging, seed=rec.seed)
+    val = rec.validation
+    ctx = OpContext(out_dir=staging, seed=rec.seed, source_texture_bytes=report["input"]["texture_bytes"])
+    if val is not None:
+        ctx.views, ctx.poses, ctx.bone_map = list(val.views), list(val.poses), val.bone_map
+        ctx.view_size = val.size * val.supersample
     for i, step in enumerate(rec.steps):
         place = f"steps[{i}] ({step.op})"
         targets = select(asset, step.select, step.exclude, allow_empty=step.allow_empty, source=src, place=f"{place}.select")
@@ -122,7 +126,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool, me
                 kept: list[str] = []
                 with keep_references(asset, kept):
                     metrics = (ops[step.op].run(asset, targets, step, ctx) or {}) if targets else {"note": "nothing matched; not run"}
-                warnings += [f"{place}: {w}" for w in kept]
+                warnings += [f"{place}: {w}" for w in kept + list(metrics.get("warnings", []))]
             except OpError as e:
                 raise InputError(src, place, str(e)) from None
         secs = time.perf_counter() - t0

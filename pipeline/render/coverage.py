@@ -21,32 +21,52 @@ COVERAGE_SIZE = 256
 """Default image edge in pixels of a coverage render (and of ``fit_budget``'s ``coverage_size``)."""
 
 
-def coverage(asset: Asset, views: list[str], size: int = COVERAGE_SIZE, subs: list[SubMesh] | None = None) -> dict[str, dict[str, int]]:
+def coverage(
+    asset: Asset, views: list[str], size: int = COVERAGE_SIZE, subs: list[SubMesh] | None = None, world: np.ndarray | None = None, morphs: dict[str, float] | None = None
+) -> dict[str, dict[str, int]]:
     """``{view: {sub-mesh name: visible pixels}}`` at ``size`` x ``size`` per view.
 
-    Cameras are placed from ``asset`` itself (see :mod:`pipeline.render.cameras`).
+    Cameras are placed from ``asset`` itself in the pose (``world`` matrices and
+    ``morphs``, default rest) as validation places them (see :mod:`pipeline.render.cameras`),
+    so a sleeve a sign brings before the face counts where the face view sees it.
     Alpha is ignored: a card counts as covering its whole quad, a fair upper bound for
     what its triangles cost.
     """
+    return coverage_and_share(asset, views, size, subs, world, morphs)[0]
+
+
+def coverage_and_share(
+    asset: Asset, views: list[str], size: int = COVERAGE_SIZE, subs: list[SubMesh] | None = None, world: np.ndarray | None = None, morphs: dict[str, float] | None = None
+) -> tuple[dict[str, dict[str, int]], dict[str, dict[str, float]]]:
+    """:func:`coverage`, and each part's share of its surface inside each view.
+
+    Visible pixels say how much of a part a view shows, not how closely: a face view
+    shows a sweater's collar, a twentieth of the sweater, on many pixels.  Pixels over
+    the share of surface they cover give the density the view resolves there, which a
+    texture budget needs to know how far a texture can shrink unseen.
+    """
     pyrender = pyrender_module()
     subs = asset.submeshes() if subs is None else subs
-    world = asset.world_matrices()
-    frame = avatar_frame(asset, world)
+    world = asset.world_matrices() if world is None else world
+    frame = avatar_frame(asset, world, morphs)
     scene = pyrender.Scene(bg_color=(0, 0, 0, 0))
-    meshes = []
+    meshes, posed = [], []
     mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=(1, 1, 1, 1), doubleSided=True)
     for sm in subs:
         tris = asset.primitive(sm).triangles()
         if len(tris) == 0:
             meshes.append(None)
+            posed.append(None)
             continue
-        pos, _ = posed_vertices(asset, sm, world, None)
+        pos, _ = posed_vertices(asset, sm, world, morphs)
+        posed.append((pos, tris))
         # both windings: pyrender's depth-only pass culls back faces whatever the material says
         both = np.concatenate([tris, tris[:, ::-1]]).astype(np.uint32)
         mesh = pyrender.Mesh([pyrender.Primitive(positions=pos.astype(np.float32), indices=both, material=mat)])
         scene.add(mesh)
         meshes.append(mesh)
     out: dict[str, dict[str, int]] = {}
+    shares: dict[str, dict[str, float]] = {}
     r = offscreen(size, size)
     flags = pyrender.RenderFlags.DEPTH_ONLY | pyrender.RenderFlags.SKIP_CULL_FACES
     for view in views:
@@ -68,8 +88,25 @@ def coverage(asset: Asset, views: list[str], size: int = COVERAGE_SIZE, subs: li
             hit = (alone > 0) & (full > 0) & (np.abs(alone - full) <= 1e-4 * np.maximum(full, 1e-6) + 1e-6)
             counts[sm.name] = int(hit.sum())
         out[view] = counts
+        shares[view] = {sm.name: (0.0 if pt is None else _share_in_view(cam, *pt)) for sm, pt in zip(subs, posed)}
         scene.remove_node(node)
     for m in meshes:
         if m is not None:
             m.is_visible = True
-    return out
+    return out, shares
+
+
+def _share_in_view(cam, pos: np.ndarray, tris: np.ndarray) -> float:
+    """Fraction of a part's surface area whose triangle centroids lie inside the view.
+
+    Neither occlusion nor back faces are told apart (cards and hair shells show both
+    sides); the visible pixels, which are depth-tested, carry the occlusion.
+    """
+    p = pos[tris]
+    area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+    total = area.sum()
+    if total <= 0:
+        return 0.0
+    xy, depth = cam.project(p.mean(axis=1), 2)
+    inside = (depth > cam.znear) & (xy[:, 0] >= 0) & (xy[:, 0] <= 2) & (xy[:, 1] >= 0) & (xy[:, 1] <= 2)
+    return float(area[inside].sum() / total)

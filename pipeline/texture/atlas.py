@@ -114,6 +114,7 @@ class AtlasPart:
     triangles: np.ndarray
     positions: np.ndarray
     uvs: dict[int, np.ndarray] = field(default_factory=dict)  # texCoord set -> (n, 2)
+    seen: tuple[tuple[float, float], ...] = ()  # per pose and view: (importance-weighted visible pixels, share of its surface in view)
 
 
 @dataclass
@@ -290,7 +291,7 @@ def _apply_factors(slot: str, m: Material, ref: TextureRef, texels: np.ndarray) 
 
 
 # ----------------------------------------------------------------------- packing
-def _shelf_pack(sizes: list[tuple[int, int]], width: int, height: int) -> list[tuple[int, int]] | None:
+def shelf_pack(sizes: list[tuple[int, int]], width: int, height: int) -> list[tuple[int, int]] | None:
     """Place (w, h) rectangles (block units) in shelves, tallest first; None if they do not fit."""
     order = sorted(range(len(sizes)), key=lambda i: (-sizes[i][1], -sizes[i][0], i))
     pos: list[tuple[int, int] | None] = [None] * len(sizes)
@@ -401,7 +402,7 @@ def chart_padding(ch: _Chart, s: float, opt: AtlasOptions, mip_pad: int | None =
     return int(max(opt.padding, opt.mip_padding if mip_pad is None else mip_pad))
 
 
-def _rect_size(ch: _Chart, s: float, pad: int, palette_block: int) -> tuple[int, int]:
+def rect_size(ch: _Chart, s: float, pad: int, palette_block: int) -> tuple[int, int]:
     if ch.kind == "palette":
         b = -(-palette_block // ALIGN)
         return b, b
@@ -443,7 +444,7 @@ def _best_scale(charts: list[_Chart], w: int, h: int, opt: AtlasOptions, mip_pad
 
     def fits2(s, s_rep=None):
         sc = _chart_scales(charts, s, s_rep)
-        return _shelf_pack([_rect_size(c, x, chart_padding(c, x, opt, mip_pad), opt.palette_block) for c, x in zip(charts, sc)], wb, hb)
+        return shelf_pack([rect_size(c, x, chart_padding(c, x, opt, mip_pad), opt.palette_block) for c, x in zip(charts, sc)], wb, hb)
 
     def fits(s):
         return fits2(s)
@@ -472,13 +473,25 @@ def _best_scale(charts: list[_Chart], w: int, h: int, opt: AtlasOptions, mip_pad
     return lo, lo, best
 
 
-def _mip_pads(opt: AtlasOptions) -> list[int]:
+def mip_pads(opt: AtlasOptions) -> list[int]:
     """Box gutters to try, widest first: ``mip_padding`` halving down to ``padding``."""
     out, p = [], int(opt.mip_padding)
     while p > opt.padding:
         out.append(p)
         p //= 2
     return out + [int(opt.padding)]
+
+
+def candidate_sizes(opt: AtlasOptions) -> list[tuple[int, int]]:
+    """Power-of-two (width, height) up to ``max_size``, smallest area first; 2:1 at most unless ``square``."""
+    sizes = []
+    p = 16
+    while p <= opt.max_size:
+        sizes.append(p)
+        p *= 2
+    sizes = sizes or [opt.max_size]
+    cands = [(w * h, w - h, w, h) for w in sizes for h in sizes if (w == h if opt.square else h <= w <= 2 * h)]
+    return [(w, h) for _, _, w, h in sorted(cands)]
 
 
 def _choose_size(charts: list[_Chart], opt: AtlasOptions) -> tuple[int, int, float, float, int, list]:
@@ -489,25 +502,9 @@ def _choose_size(charts: list[_Chart], opt: AtlasOptions) -> tuple[int, int, flo
     grow the atlas or cost density on fixed charts.  Past ``max_size`` the best
     (fixed scale, gutter, repeating scale) wins.
     """
-    sizes = []
-    p = 16
-    while p <= opt.max_size:
-        sizes.append(p)
-        p *= 2
-    if not sizes:
-        sizes = [opt.max_size]
-    cands = []
-    for wv in sizes:
-        for hv in sizes:
-            if opt.square and wv != hv:
-                continue
-            if not opt.square and (hv > wv or wv > 2 * hv):
-                continue
-            cands.append((wv * hv, wv - hv, wv, hv))
-    cands.sort()
     tried = []
-    for _, _, wv, hv in cands:
-        for mp in _mip_pads(opt):
+    for wv, hv in candidate_sizes(opt):
+        for mp in mip_pads(opt):
             s, s_rep, pos = _best_scale(charts, wv, hv, opt, mp)
             if pos is None:
                 continue
@@ -684,18 +681,18 @@ class AtlasError(ValueError):
     """The atlas cannot be built with these options (message for the op to prefix)."""
 
 
-def _layout_ref(m: Material) -> TextureRef | None:
+def layout_ref(m: Material) -> TextureRef | None:
     refs = m.texture_refs()
     return refs.get("baseColorTexture") or next(iter(refs.values()), None)
 
 
-def _texels_per_uv(asset: Asset, cache: _ImageCache, m: Material, layout_ref: TextureRef) -> tuple[float, float, tuple[int, int]]:
+def _texels_per_uv(asset: Asset, cache: _ImageCache, m: Material, lref: TextureRef) -> tuple[float, float, tuple[int, int]]:
     """Texels per layout-UV unit along u and v: the densest slot decides the box size."""
-    inv = np.linalg.inv(tt.matrix(layout_ref))
+    inv = np.linalg.inv(tt.matrix(lref))
     tu = tv = 1.0
     biggest = (1, 1)
     for ref in m.texture_refs().values():
-        if tt.tex_coord(ref) != tt.tex_coord(layout_ref):
+        if tt.tex_coord(ref) != tt.tex_coord(lref):
             continue
         src = texture_image(asset.textures[ref.index])
         if src is None:
@@ -761,7 +758,7 @@ def _plan_part(plan: _Plan, pi: int, asset: Asset, cache: _ImageCache, opt: Atla
     """
     part = plan.parts[pi]
     m = part.material
-    lref = _layout_ref(m)
+    lref = layout_ref(m)
     _note_other_tex_coords(m, lref, plan.notes[pi])
     raw = None if lref is None else part.uvs.get(tt.tex_coord(lref))
     if lref is None or raw is None or len(part.triangles) == 0:
@@ -772,11 +769,8 @@ def _plan_part(plan: _Plan, pi: int, asset: Asset, cache: _ImageCache, opt: Atla
     luv = _layout_uv_split_seams(plan, pi, lref, raw, cache)
     part = plan.parts[pi]
     plan.layout_uv[pi] = luv
-    used = np.unique(part.triangles.reshape(-1))
-    umin, umax = luv[used].min(0), luv[used].max(0)
+    umin, umax, span, tiles = uv_tiles(luv, part.triangles)
     tu, tv, src_size = _texels_per_uv(asset, cache, m, lref)
-    span = np.maximum(umax - umin, 0)
-    tiles = float(max(span[0], 1e-9) * max(span[1], 1e-9))
     if tiles > opt.box_max_tiles and len(part.positions):
         un = _unwrap(part, luv, tu, tv, opt)
         if un is not None:
@@ -784,6 +778,14 @@ def _plan_part(plan: _Plan, pi: int, asset: Asset, cache: _ImageCache, opt: Atla
             return
         plan.notes[pi].append("xatlas unwrap failed; baked as a box")
     _add_box(plan, pi, luv, (umin, umax, span), (tu, tv), src_size, opt)
+
+
+def uv_tiles(luv: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(min, max, span, texture tiles) of the UV box the triangles use: repeats are tiles > 1."""
+    used = np.unique(np.asarray(triangles).reshape(-1))
+    umin, umax = luv[used].min(0), luv[used].max(0)
+    span = np.maximum(umax - umin, 0)
+    return umin, umax, span, float(max(span[0], 1e-9) * max(span[1], 1e-9))
 
 
 def _note_other_tex_coords(m: Material, lref: TextureRef | None, notes: list[str]) -> None:
@@ -900,7 +902,7 @@ def _place_charts(
         s = scales[ci]
         pad = chart_padding(ch, s, opt, mip_pad)
         bx, by = pos[ci]
-        rw, rh = _rect_size(ch, s, pad, opt.palette_block)
+        rw, rh = rect_size(ch, s, pad, opt.palette_block)
         rect = (bx * ALIGN, by * ALIGN, rw * ALIGN, rh * ALIGN)
         if ch.kind == "palette":
             _place_palette(plan, ch, rect, canvas, layouts)
@@ -1033,7 +1035,7 @@ def _fill_unused(canvas: _Canvas, charts: list[_Chart], pos: list, scales: list[
     used = np.zeros((canvas.height, canvas.width), bool)
     for ci, ch in enumerate(charts):
         bx, by = pos[ci]
-        rw, rh = _rect_size(ch, scales[ci], chart_padding(ch, scales[ci], opt, mip_pad), opt.palette_block)
+        rw, rh = rect_size(ch, scales[ci], chart_padding(ch, scales[ci], opt, mip_pad), opt.palette_block)
         used[by * ALIGN : (by + rh) * ALIGN, bx * ALIGN : (bx + rw) * ALIGN] = True
     if not used.all():
         ny, nx = _nearest_fill(used)
@@ -1058,39 +1060,95 @@ def _report(parts: list[AtlasPart], layouts: list[PartLayout]) -> list[dict]:
     return report
 
 
-def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None = None) -> Atlas:
-    """Lay out ``parts`` in one atlas and resample their textures into it.
+@dataclass
+class PlannedAtlas:
+    """An atlas whose charts exist but whose size is not chosen: what a texel budget shares out."""
 
-    Steps: plan one chart per look (palette, box or unwrap), cap over-dense boxes,
-    choose the smallest size that keeps ``min_density``, fill each chart's rectangle,
-    fill unused space from the nearest chart, and shrink maps that hold constants.
+    parts: list[AtlasPart]
+    plan: _Plan
+    baked: set[str]
+    factors: dict[str, object]
+    cache: _ImageCache
+    opt: AtlasOptions
 
-    Raises
-    ------
-    AtlasError
-        When even the palette blocks and padding do not fit in ``max_size``.
+
+@dataclass
+class Layout:
+    """A chosen atlas size and where each chart goes at which density scale."""
+
+    width: int
+    height: int
+    scales: list[float]
+    mip_pad: int
+    pos: list
+    scale: float
+    repeat_scale: float | None = None
+
+
+def plan_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None = None) -> PlannedAtlas:
+    """Plan one chart per look (palette, box or unwrap) and cap over-dense boxes.
+
+    Planning is split from placing so that a texel budget can size several atlases
+    together (:mod:`pipeline.texture.texel_budget`) before any texel is written.
     """
     opt = opt or AtlasOptions()
     cache = _ImageCache(asset)
     baked, factors = plan_slots([p.material for p in parts])
     plan = _plan_charts(asset, cache, parts, baked, opt)
     _cap_overdense(plan.charts, opt, plan.notes)
-    if len(plan.charts) == 1 and plan.charts[0].kind == "palette":
-        # one factor-only look: the material's own factors say it exactly, no texture needed
-        return _factors_only_atlas(plan.parts, plan.notes)
+    return PlannedAtlas(parts, plan, baked, factors, cache, opt)
+
+
+def factors_only(planned: PlannedAtlas) -> bool:
+    """True when every part shares one factor-only look (no texture is made)."""
+    charts = planned.plan.charts
+    return len(charts) == 1 and charts[0].kind == "palette"
+
+
+def full_density_layout(planned: PlannedAtlas) -> Layout:
+    """The smallest atlas keeping ``min_density`` (:func:`_choose_size`).
+
+    Raises
+    ------
+    AtlasError
+        When even the palette blocks and padding do not fit in ``max_size``.
+    """
     try:
-        W, H, s_fixed, s_rep, mip_pad, pos = _choose_size(plan.charts, opt)
+        W, H, s_fixed, s_rep, mip_pad, pos = _choose_size(planned.plan.charts, planned.opt)
     except ValueError as e:
         raise AtlasError(str(e)) from None
-    canvas = _Canvas(W, H, _blank_images(baked, W, H))
-    scales = _chart_scales(plan.charts, s_fixed, s_rep)
-    layouts = _place_charts(plan, canvas, pos, scales, opt, mip_pad, asset, cache)
+    return Layout(W, H, _chart_scales(planned.plan.charts, s_fixed, s_rep), mip_pad, pos, s_fixed, s_rep)
+
+
+def finish_atlas(asset: Asset, planned: PlannedAtlas, layout: Layout | None = None) -> Atlas:
+    """Fill each chart's rectangle at ``layout`` (default: full density), fill unused space, shrink constant maps."""
+    plan, opt = planned.plan, planned.opt
+    if factors_only(planned):
+        # one factor-only look: the material's own factors say it exactly, no texture needed
+        return _factors_only_atlas(plan.parts, plan.notes)
+    lay = layout or full_density_layout(planned)
+    canvas = _Canvas(lay.width, lay.height, _blank_images(planned.baked, lay.width, lay.height))
+    layouts = _place_charts(plan, canvas, lay.pos, lay.scales, opt, lay.mip_pad, asset, planned.cache)
     # unused space takes the nearest chart's texels, so deep mips average a chart
     # with more of itself instead of with black
-    _fill_unused(canvas, plan.charts, pos, scales, opt, mip_pad)
-    factors = dict(factors)
+    _fill_unused(canvas, plan.charts, lay.pos, lay.scales, opt, lay.mip_pad)
+    factors = dict(planned.factors)
     sizes = shrink_constant_maps(canvas.images, plan.parts, factors, opt.padding)
-    return Atlas(W, H, canvas.images, layouts, factors, s_fixed, _report(plan.parts, layouts), sizes, repeat_scale=s_rep)
+    return Atlas(lay.width, lay.height, canvas.images, layouts, factors, lay.scale, _report(plan.parts, layouts), sizes, repeat_scale=lay.repeat_scale)
+
+
+def build_atlas(asset: Asset, parts: list[AtlasPart], opt: AtlasOptions | None = None) -> Atlas:
+    """Lay out ``parts`` in one atlas at full density and resample their textures into it.
+
+    Steps: :func:`plan_atlas`, choose the smallest size that keeps ``min_density``,
+    then :func:`finish_atlas`.
+
+    Raises
+    ------
+    AtlasError
+        When even the palette blocks and padding do not fit in ``max_size``.
+    """
+    return finish_atlas(asset, plan_atlas(asset, parts, opt))
 
 
 def constant_map_factor(padding: int) -> int:
@@ -1152,7 +1210,7 @@ def _fill_rect(images, ch: _Chart, parts, texel_uv: np.ndarray, rect, asset: Ass
     """Resample every baked slot of a chart's (first) material into its rectangle."""
     rx, ry, rw, rh = rect
     m = parts[ch.parts[0]].material
-    lref = _layout_ref(m)
+    lref = layout_ref(m)
     inv = np.linalg.inv(tt.matrix(lref))
     refs = m.texture_refs()
     for slot, img in images.items():

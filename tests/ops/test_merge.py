@@ -256,7 +256,7 @@ def test_makehuman_merges_to_at_most_three_draw_calls(makehuman_path, tmp_path):
     src = gltf_io.load(makehuman_path)
     a = gltf_io.load(makehuman_path)
     tri_before = sum(a.primitive(s).triangle_count for s in a.submeshes())
-    m = _run(a)
+    m = _run(a, texture_budget="none")  # full density: merging itself loses nothing
     assert m["draw_calls_before"] == 10 and m["draw_calls_after"] <= 3
     assert m["materials_after"] <= 3
     assert all(at["density_scale"] == 1.0 for at in m["atlases"])  # the eye texture keeps its texel density
@@ -322,10 +322,14 @@ def test_partial_selection_keeps_the_rest_of_a_mesh():
 
 @pytest.fixture(scope="module")
 def reference_merged(reference_path):
-    """(source, merged, metrics) of the reference avatar, merged once for the module."""
+    """(source, merged, metrics) of the reference avatar merged at full density, once for the module.
+
+    No texture budget and the knit baked: these tests check that merging itself (UVs,
+    unwrap, gutters, skins) loses nothing; tests/texture/test_texel_budget.py checks the budget.
+    """
     src = gltf_io.load(reference_path)
     a = gltf_io.load(reference_path)
-    return src, a, _run(a)
+    return src, a, _run(a, texture_budget="none", repeating="bake")
 
 
 def test_reference_avatar_merges_to_three_draw_calls(reference_merged, tmp_path):

@@ -248,8 +248,8 @@ def test_build_atlases_one_atlas_per_alpha_mode_with_remapped_uvs():
     n_textures = len(a.textures)
     parts, _ = _baked(a)
     groups = merge.group_parts(parts, by_material=False, alpha_double_sided=True)
-    assert merge.build_atlases(a, parts, groups, merge.Options(op="merge", atlas=False)) == {} and len(a.textures) == n_textures
-    atlases = merge.build_atlases(a, parts, groups, merge.Options(op="merge"))
+    assert merge.build_atlases(a, parts, groups, merge.Options(op="merge", atlas=False)) == ({}, {}) and len(a.textures) == n_textures
+    atlases, _ = merge.build_atlases(a, parts, groups, merge.Options(op="merge"))
     assert set(atlases) == {("OPAQUE", None), ("MASK", 0.5)}
     atlas, tex = atlases[("OPAQUE", None)]
     assert tex["baseColorTexture"] >= n_textures and a.textures[tex["baseColorTexture"]].name == "Merged_basecolor"

@@ -35,7 +35,8 @@ def test_paper_numbers(main_job):
     assert rows[("triangles", "teeth")] <= 500
     out = gltf_io.load(out_dir / "reference_realtime.glb")
     t = totals(out)
-    assert t["draw_calls"] <= 3
+    assert t["draw_calls"] <= 4  # the knit keeps its own tile (see recipes/realtime.toml)
+    assert t["texture_bytes"] <= report["input"]["texture_bytes"]  # the texture budget: no more than the source's
     assert t["triangles"] == report["output"]["triangles"] < report["input"]["triangles"] / 2
     assert t["bones"] == report["input"]["bones"]
     assert t["morph_targets"] == 5  # blink_L, blink_R, brow_raise, brow_furrow, squint survive
