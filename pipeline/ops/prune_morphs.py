@@ -42,7 +42,9 @@ class Options(StepOptions):
 
     op: Literal["prune_morphs"] = Field(description="Remove morph targets no expression, animation, runtime lookup, pose or keep-list references.")
     keep: list[str] = Field(default_factory=list, description="Globs on morph target names (or `<mesh>:target<k>` for unnamed ones) that are always kept. Default none.")
-    poses: list[str] = Field(default_factory=list, description="Pose specs (the validation.poses grammar) whose morphs are kept; list the recipe's validation poses. Default none.")
+    poses: list[str] | None = Field(
+        None, description="Pose specs (the validation.poses grammar) whose morphs are kept. Default: the recipe's validation poses (none outside a recipe)."
+    )
 
 
 def _runtime_names(asset: Asset, poses: list[str]) -> dict[str, str]:
@@ -71,9 +73,9 @@ def _animated(asset: Asset) -> dict[tuple[int, int], str]:
     return out
 
 
-def _reasons(asset: Asset, options: Options) -> dict[tuple[int, int], str]:
+def _reasons(asset: Asset, options: Options, ctx: OpContext) -> dict[tuple[int, int], str]:
     """Why each kept ``(mesh, target)`` is kept."""
-    runtime = _runtime_names(asset, options.poses)
+    runtime = _runtime_names(asset, options.poses if options.poses is not None else list(ctx.poses or []))
     out = {**referenced_morphs(asset), **_animated(asset)}
     for mi, m in enumerate(asset.meshes):
         for k, label in enumerate(m.target_labels(mi)):
@@ -87,7 +89,7 @@ def _reasons(asset: Asset, options: Options) -> dict[tuple[int, int], str]:
 
 
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
-    reasons = _reasons(asset, options)
+    reasons = _reasons(asset, options, ctx)
     kept = {f"{asset.meshes[mi].name or f'mesh{mi}'}:{asset.meshes[mi].target_labels(mi)[k]}": why
             for (mi, k), why in sorted(reasons.items()) if 0 <= mi < len(asset.meshes) and 0 <= k < target_count(asset, mi)}
     per_mesh, removed, warnings = {}, {}, []
