@@ -164,10 +164,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool, me
 
     # ---- write everything (atomically), only now
     out_dir.mkdir(parents=True, exist_ok=True)
-    encoding = rec.write.encoding(mesh)
-    gltf_io.save(asset, out_path, refuse=[in_path], encoding=encoding)
-    report["write"] = {"mesh": encoding.mode, "position_bits": encoding.position_bits, "bytes": out_path.stat().st_size}
-    log(f"written: {out_path.name} {report['write']['bytes']:,} bytes (mesh {encoding.mode})")
+    report["write"] = _write_output(asset, rec.write.encoding(mesh), out_path, in_path)
     if staging.is_dir():
         for f in sorted(staging.rglob("*")):
             if f.is_file():
@@ -190,6 +187,12 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool, me
     if not quiet:
         print("\n".join(summary), file=sys.stderr)
     return (0 if report["passed"] else 1), report, out_dir
+
+
+def _write_output(asset, encoding, out_path: Path, in_path: Path) -> dict:
+    """Save the output GLB as ``[write]`` (or ``run --mesh``) says; ``report.json``'s ``write``."""
+    gltf_io.save(asset, out_path, refuse=[in_path], encoding=encoding)
+    return {"mesh": encoding.mode, "position_bits": encoding.position_bits, "bytes": out_path.stat().st_size}
 
 
 def _json_default(o):

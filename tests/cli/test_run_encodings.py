@@ -21,7 +21,7 @@ def _doc(out):
     return glb_parts((out / "out.glb").read_bytes())[0]
 
 
-def test_write_table_and_texture_step(tmp_path, capsys):
+def test_write_table_and_texture_step(tmp_path):
     recipe = _setup(tmp_path, RECIPE + '[write]\nmesh = "meshopt"\n')
     assert main(["run", str(recipe), "--no-progress", "--out", str(tmp_path / "o")]) == 0
     doc = _doc(tmp_path / "o")
@@ -29,7 +29,6 @@ def test_write_table_and_texture_step(tmp_path, capsys):
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["write"] == {"mesh": "meshopt", "position_bits": 14, "bytes": (tmp_path / "o" / "out.glb").stat().st_size}
     assert rep["steps"][0]["metrics"]["images"][0]["codec"] == "etc1s"
-    assert "written: out.glb" in capsys.readouterr().err
 
 
 def test_run_mesh_flag_overrides_the_recipe(tmp_path):
