@@ -164,13 +164,7 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool, me
 
     # ---- write everything (atomically), only now
     out_dir.mkdir(parents=True, exist_ok=True)
-    report["write"] = _write_output(asset, rec.write.encoding(mesh), out_path, in_path)
-    if staging.is_dir():
-        for f in sorted(staging.rglob("*")):
-            if f.is_file():
-                dest = out_dir / f.relative_to(staging)
-                atomic_write(dest, f.read_bytes())
-                f.unlink()
+    report["write"] = _write_output(asset, rec.write.encoding(mesh), (out_path, out_dir), in_path, staging)
     viewer, why = viewer_section(in_path, out_path, rec.validation.poses if rec.validation is not None else ())
     if why:
         warnings.append(f"report.html: interactive viewer unavailable: {why}")
@@ -189,9 +183,17 @@ def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool, me
     return (0 if report["passed"] else 1), report, out_dir
 
 
-def _write_output(asset, encoding, out_path: Path, in_path: Path) -> dict:
-    """Save the output GLB as ``[write]`` (or ``run --mesh``) says; ``report.json``'s ``write``."""
+def _write_output(asset, encoding, out: tuple[Path, Path], in_path: Path, staging: Path) -> dict:
+    """Save the output GLB (``out``: its path and the output folder) as ``[write]`` (or
+    ``run --mesh``) says, then move the staged images into the folder; returns
+    ``report.json``'s ``write``."""
+    out_path, out_dir = out
     gltf_io.save(asset, out_path, refuse=[in_path], encoding=encoding)
+    if staging.is_dir():
+        for f in sorted(staging.rglob("*")):
+            if f.is_file():
+                atomic_write(out_dir / f.relative_to(staging), f.read_bytes())
+                f.unlink()
     return {"mesh": encoding.mode, "position_bits": encoding.position_bits, "bytes": out_path.stat().st_size}
 
 
