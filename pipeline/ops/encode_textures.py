@@ -11,7 +11,7 @@ maps, whose smooth gradients ETC1S's shared endpoints smear), WebP in
 
 Every image the selected parts' materials show is encoded, in every texture that shows it
 (a texture shared with unselected parts changes for them too); textures only material
-extensions use (KHR_materials_*, MToon) are left as they are.
+extensions use (KHR_materials_*, MToon) are left as they are, with a warning in the report.
 
 Fallback: by default none is kept, so the extension is required and a client without it
 cannot show the texture; gltfpack ``-tc``/``-tw`` and glTF-Transform do the same.  The
@@ -36,6 +36,7 @@ from pydantic import Field
 
 from pipeline.gltf.asset import Asset, Image, SubMesh
 from pipeline.gltf.extensions import image_extensions, texture_image
+from pipeline.gltf.extensions.khr_materials import texture_infos
 from pipeline.mesh.prune import prune
 from pipeline.ops.base import OpContext, OpError, StepOptions
 from pipeline.texture.images import decode_image, encode_webp
@@ -73,6 +74,18 @@ def _uses(asset: Asset, targets: list[SubMesh]) -> dict[int, set[str]]:
     return uses
 
 
+def _left(asset: Asset, targets: list[SubMesh], uses: dict[int, set[str]], mime: str) -> list[str]:
+    """Warnings for images only material extensions show (their slot's colour space is unknown here)."""
+    left = set()
+    for sm in targets:
+        mat = asset.material_of(asset.primitive(sm))
+        for info in texture_infos(mat.extensions if mat is not None else {}):
+            img = texture_image(asset.textures[info["index"]]) if info["index"] < len(asset.textures) else None
+            if img is not None and img not in uses and asset.images[img].mime_type != mime:
+                left.add(img)
+    return [f"{NAME}: images[{i}] ({asset.images[i].name or 'unnamed'}) is used only by material extensions; left as {asset.images[i].mime_type}" for i in sorted(left)]
+
+
 def _encode(asset: Asset, index: int, slots: set[str], o: Options) -> tuple[bytes, dict]:
     """The encoded bytes of one image and its report row."""
     pixels = np.clip(np.rint(decode_image(asset, index) * 255), 0, 255).astype(np.uint8)
@@ -108,6 +121,7 @@ def _repoint(asset: Asset, old: int, new: int, ext_name: str, fallback: bool) ->
 def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) -> dict:
     ext_name, mime = EXTENSION[options.format]
     uses = _uses(asset, targets)
+    warnings = _left(asset, targets, uses, mime)
     rows, kept = [], []
     for k, (index, slots) in enumerate(sorted(uses.items())):
         ctx.report_progress(k / max(len(uses), 1), f"image {index}")
@@ -127,6 +141,6 @@ def run(asset: Asset, targets: list[SubMesh], options: Options, ctx: OpContext) 
             asset.extensions_required = sorted(set(asset.extensions_required) | {ext_name})
     pruned = prune(asset)
     return {
-        "format": options.format, "images": rows, "already_encoded": kept, "pruned": pruned,
+        "format": options.format, "images": rows, "already_encoded": kept, "pruned": pruned, "warnings": warnings,
         "bytes_before": sum(r["bytes_before"] for r in rows), "bytes_after": sum(r["bytes_after"] for r in rows),
     }

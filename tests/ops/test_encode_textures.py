@@ -127,3 +127,15 @@ def test_outputs_validate_and_reload(validator_ready, tmp_path, kw):
     assert rep["numErrors"] == 0, [m for m in rep["messages"] if m["severity"] == 0]
     b = gltf_io.load(p)
     assert [im.data for im in b.images] == [im.data for im in a.images]
+
+
+def test_textures_only_material_extensions_use_are_left_with_a_warning():
+    from pipeline.gltf.asset import Image, Texture
+
+    a, _ = _asset(alpha=False)
+    a.images.append(Image(encode_png(pattern(16, 16, 3))))
+    a.textures.append(Texture(source=len(a.images) - 1))
+    a.materials[0].extensions["KHR_materials_sheen"] = {"sheenColorTexture": {"index": len(a.textures) - 1}}
+    m = _run(a)
+    assert len(m["images"]) == 2 and len(m["warnings"]) == 1 and "only by material extensions" in m["warnings"][0]
+    assert sorted(im.mime_type for im in a.images) == ["image/ktx2", "image/ktx2", "image/png"]
