@@ -33,15 +33,20 @@ def browser():
 
 @pytest.fixture(scope="module")
 def drawn(browser, main_job, tmp_path_factory):
-    """``{"plain" | "packed": (load info, screenshot pixels)}``: the output as written and as KTX2 + meshopt."""
+    """``{name: (load info, screenshot pixels)}``: the output as written ("plain") and as KTX2 +
+    meshopt, with the op's defaults (ETC1S colour, "packed") and as recipes/realtime_ktx2.toml
+    encodes it (UASTC quality 100, "uastc")."""
     _, _, out_dir = main_job
     work = tmp_path_factory.mktemp("encoded")
-    asset = gltf_io.load(out_dir / OUTPUT)
-    encode_textures.run(asset, asset.submeshes(), encode_textures.Options(op="encode_textures"), OpContext())
-    gltf_io.save(asset, work / "packed.glb", encoding=MeshEncoding("meshopt"))
+    paths = {"plain": out_dir / OUTPUT}
+    for name, kw in (("packed", {}), ("uastc", {"color_codec": "uastc", "quality": 100})):
+        asset = gltf_io.load(out_dir / OUTPUT)
+        encode_textures.run(asset, asset.submeshes(), encode_textures.Options(op="encode_textures", **kw), OpContext())
+        paths[name] = work / f"{name}.glb"
+        gltf_io.save(asset, paths[name], encoding=MeshEncoding("meshopt"))
     browser.open_harness(384, 384)
     out = {}
-    for name, path in (("plain", out_dir / OUTPUT), ("packed", work / "packed.glb")):
+    for name, path in paths.items():
         info = browser.call("load", name=name, url=browser.serve(path))
         browser.call("render", name=name)
         out[name] = (info, np.asarray(Image.open(browser.screenshot(work / f"{name}.png")).convert("RGB")).astype(int))
@@ -50,14 +55,14 @@ def drawn(browser, main_job, tmp_path_factory):
 
 @pytest.mark.client
 def test_ktx2_meshopt_output_loads_without_errors_or_warnings(drawn, browser):
-    info, _ = drawn["packed"]
-    assert info["triangles"] > 0
+    assert drawn["packed"][0]["triangles"] > 0 and drawn["uastc"][0]["triangles"] > 0
     assert browser.problems() == []
 
 
 @pytest.mark.client
-def test_ktx2_meshopt_output_draws_what_the_plain_output_draws(drawn):
-    (plain, a), (packed, b) = drawn["plain"], drawn["packed"]
+@pytest.mark.parametrize("name", ["packed", "uastc"])
+def test_ktx2_meshopt_output_draws_what_the_plain_output_draws(drawn, name):
+    (plain, a), (packed, b) = drawn["plain"], drawn[name]
     assert (packed["triangles"], packed["calls"], packed["bones"], packed["max_morph_targets"]) == (plain["triangles"], plain["calls"], plain["bones"], plain["max_morph_targets"])
     assert sorted((t["width"], t["height"]) for t in packed["textures"]) == sorted((t["width"], t["height"]) for t in plain["textures"])
     diff = np.abs(a - b).sum(axis=2)
