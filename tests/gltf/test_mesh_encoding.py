@@ -188,10 +188,39 @@ def validator_ready():
         pytest.skip(f"Khronos glTF validator unavailable: {e}")
 
 
+def _every_attribute():
+    """Boxes with tangents, colours, UVs in [0, 1] and a set beyond it (kept float)."""
+    a = box_asset(n_boxes=2)
+    rng = np.random.default_rng(2)
+    for m in a.meshes:
+        p = m.primitives[0]
+        n = p.vertex_count
+        t = np.cross(p.attributes["NORMAL"], [0.0, 0.0, 1.0]) + np.cross(p.attributes["NORMAL"], [0.0, 1.0, 0.0])
+        p.attributes["TANGENT"] = np.concatenate([t / np.linalg.norm(t, axis=1, keepdims=True), np.ones((n, 1))], axis=1).astype(np.float32)
+        p.attributes["COLOR_0"] = rng.random((n, 4)).astype(np.float32)
+        p.attributes["TEXCOORD_0"] = rng.random((n, 2)).astype(np.float32)
+        p.attributes["TEXCOORD_1"] = (rng.random((n, 2)) * 3 - 1).astype(np.float32)
+    return a
+
+
+def test_every_attribute_kind_round_trips(tmp_path):
+    a = _every_attribute()
+    b, path = _roundtrip(a, MESHOPT, tmp_path)
+    doc, _ = glb_parts(path.read_bytes())
+    fmt = {k: (doc["accessors"][i]["componentType"], doc["accessors"][i].get("normalized", False)) for k, i in doc["meshes"][0]["primitives"][0]["attributes"].items()}
+    assert fmt == {"POSITION": (5123, False), "NORMAL": (5120, True), "TANGENT": (5120, True), "TEXCOORD_0": (5123, True), "TEXCOORD_1": (5126, False), "COLOR_0": (5123, True)}
+    for pa, pb in zip(a.meshes[0].primitives, b.meshes[0].primitives):
+        d = np.abs(pa.positions[:, None, :] - (pb.positions * _step(a) + pa.positions.min(axis=0))[None]).max(axis=2)
+        order = d.argmin(axis=0)
+        assert np.abs(pb.attributes["TANGENT"] - pa.attributes["TANGENT"][order]).max() <= 0.5 / 127 + 1e-6
+        assert np.abs(pb.attributes["COLOR_0"] - pa.attributes["COLOR_0"][order]).max() <= 0.5 / 65535 + 1e-7
+        assert np.array_equal(pb.attributes["TEXCOORD_1"], pa.attributes["TEXCOORD_1"][order])
+
+
 @pytest.mark.parametrize("encoding", [QUANT, MESHOPT], ids=["quantize", "meshopt"])
 def test_validator_finds_no_errors(validator_ready, tmp_path, encoding):
     """No errors, and no warning the float output does not have (the strip's own are kept)."""
-    for name, asset in {"strip": skinned_strip(), "boxes": box_asset(n_boxes=2)}.items():
+    for name, asset in {"strip": skinned_strip(), "boxes": _every_attribute()}.items():
         reports = {}
         for enc in (MeshEncoding(), encoding):
             p = tmp_path / f"{name}_{enc.mode}.glb"
