@@ -148,7 +148,10 @@ def test_compressed_avatar_runs_the_default_recipe_by_roles(gltfpack, reference_
     assert code == 0, [r for r in report["budget"] if not r["ok"]]
     assert report["input"]["texture_bytes"] == measure(gltf_io.load(reference_path))["totals"]["texture_bytes"] > 0
     out = gltf_io.load(out_dir / "reference_realtime.glb")
-    assert "EXT_texture_webp" not in out.extensions_used  # every texture is now a PNG atlas
+    # the atlases are PNG; the knit keeps its own repeating tile, still the WebP it came as
+    kept = [s["part"] for st in report["steps"] if st["op"] == "merge" for s in st["metrics"]["skipped"]]
+    assert kept == ["mesh8"] and "EXT_texture_webp" in out.extensions_used
+    assert sorted(im.mime_type for im in out.images) == ["image/png"] * (len(out.images) - 1) + ["image/webp"]
     # every vertex of the parts merged as they were still shows its source texel in the atlas
     p0, c0 = _vertex_colours(src, {"mesh1", "mesh7", "mesh8", "mesh9"})  # eyes, body, sweater, hands
     p1, c1 = _vertex_colours(out, None)
