@@ -787,11 +787,36 @@ def _concat(gparts: list[Part]) -> Primitive:
     tris = []
     off = 0
     for p in gparts:
-        tris.append(p.triangles + off)
+        tris.append(_cache_ordered(p) + off)
         off += len(p.attrs["POSITION"])
     prim = Primitive(attributes=_concat_attributes(gparts), indices=np.concatenate(tris).reshape(-1).astype(np.uint32))
     prim.extras["merged_from"] = _merged_from(gparts)
     return prim
+
+
+def _cache_ordered(p: Part) -> np.ndarray:
+    """The part's triangles in GPU vertex-cache order (meshoptimizer), BLEND parts as they were.
+
+    A merged primitive is drawn in one go, so the order of its triangles decides how
+    often each vertex is shaded: the parts' source order (and a decimator's output)
+    shades each vertex about twice as often as cache order, which a software rasteriser
+    (three.js on SwiftShader) pays in frame time.  Triangles stay inside their part (and
+    inside the parts of a part merged before), so ``merged_from`` ranges hold; under
+    BLEND the order is the draw order and is kept.
+    """
+    import meshoptimizer
+
+    tris = np.array(p.triangles, np.uint32).reshape(-1, 3)
+    if p.material.alpha_mode == "BLEND" or not len(tris):
+        return tris
+    nested = [(int(r.get("first_triangle", 0)), int(r.get("triangles", 0))) for r in p.prim.extras.get("merged_from") or [] if isinstance(r, dict)]
+    ranges = nested if nested and sum(c for _, c in nested) == len(tris) else [(0, len(tris))]  # a merged part's own parts stay whole
+    for first, count in ranges:
+        part = np.ascontiguousarray(tris[first : first + count].reshape(-1))
+        out = np.zeros_like(part)
+        meshoptimizer.optimize_vertex_cache(out, part, len(part), len(p.attrs["POSITION"]))
+        tris[first : first + count] = out.reshape(-1, 3)
+    return tris
 
 
 def _concat_attributes(gparts: list[Part]) -> dict[str, np.ndarray]:

@@ -183,7 +183,13 @@ def test_build_primitives_offsets_indices_and_records_merged_from():
     t0 = a.meshes[0].primitives[0].triangles()
     n0 = a.meshes[0].primitives[0].vertex_count
     tris = prim.triangles()
-    assert np.array_equal(tris[: len(t0)], t0) and np.array_equal(tris[len(t0) : 2 * len(t0)], t0 + n0)
+
+    def same(a, b):  # the same triangles, in vertex-cache order
+        return np.array_equal(np.unique(a, axis=0), np.unique(b, axis=0)) and len(a) == len(b)
+
+    assert same(tris[: len(t0)], t0) and same(tris[len(t0) : 2 * len(t0)], t0 + n0)
+    t2 = a.meshes[2].primitives[0].triangles() + 2 * n0
+    assert same(tris[24:28], t2[:4]) and same(tris[28:36], t2[4:12])  # a merged part's own parts stay whole
     assert np.allclose(prim.attributes["POSITION"][n0 : 2 * n0, 0] - a.meshes[1].primitives[0].attributes["POSITION"][:, 0], 2.0)
     src = [(s["name"], s["first_triangle"], s["triangles"]) for s in prim.extras["merged_from"]]
     assert src == [("Box0", 0, 12), ("Box1", 12, 12), ("A", 24, 4), ("B", 28, 8)]  # nested parts kept, offset
