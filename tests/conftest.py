@@ -45,6 +45,17 @@ def main_job(reference_path, tmp_path_factory):
     return run_recipe(REPO / "recipes" / "realtime.toml", out, quiet=True, progress=False)
 
 
+@pytest.fixture(scope="session")
+def validator_ready():
+    """The Khronos glTF validator, installed once, or skip (``.ci/run`` installs it from npm)."""
+    from pipeline.gltf.validator import ValidatorUnavailable, ensure_validator
+
+    try:
+        ensure_validator()
+    except ValidatorUnavailable as e:
+        pytest.skip(f"Khronos glTF validator unavailable: {e}")
+
+
 @pytest.fixture()
 def skinned_asset():
     """A two-joint skinned strip with a morph target, built in code (no files)."""

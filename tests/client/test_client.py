@@ -11,21 +11,11 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pipeline.client.browser import Browser, ClientUnavailable
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.stats import totals
 
 OUTPUT = "reference_realtime.glb"
 
-
-@pytest.fixture(scope="module")
-def browser():
-    try:
-        b = Browser()
-    except ClientUnavailable as e:
-        pytest.skip(f"real client unavailable: {e}")
-    yield b
-    b.close()
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pipeline.client.browser import Browser, ClientUnavailable
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.writer import MeshEncoding
 from pipeline.ops import encode_textures
@@ -20,15 +19,6 @@ from pipeline.ops.base import OpContext
 
 OUTPUT = "reference_realtime.glb"
 
-
-@pytest.fixture(scope="module")
-def browser():
-    try:
-        b = Browser()
-    except ClientUnavailable as e:
-        pytest.skip(f"real client unavailable: {e}")
-    yield b
-    b.close()
 
 
 @pytest.fixture(scope="module")

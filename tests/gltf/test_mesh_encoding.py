@@ -13,7 +13,7 @@ import pytest
 from pipeline.anim.skinning import posed_positions
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.asset import Node
-from pipeline.gltf.validator import ValidatorUnavailable, validate
+from pipeline.gltf.validator import validate
 from pipeline.gltf.writer import MeshEncoding, to_document
 from tests.builders import box_asset, glb_parts, skinned_strip
 
@@ -177,15 +177,6 @@ def test_default_writes_floats_and_no_extension():
     assert "extensionsUsed" not in doc
     assert all(acc["componentType"] in (5126, 5121, 5123, 5125) and not acc.get("normalized") for acc in doc["accessors"])
 
-
-@pytest.fixture(scope="module")
-def validator_ready():
-    from pipeline.gltf.validator import ensure_validator
-
-    try:
-        ensure_validator()
-    except ValidatorUnavailable as e:
-        pytest.skip(f"Khronos glTF validator unavailable: {e}")
 
 
 def _every_attribute():

@@ -1,20 +1,9 @@
 """Outputs pass the Khronos glTF validator with no errors (skips without Node)."""
 
-import pytest
 
 from pipeline.gltf import io as gltf_io
-from pipeline.gltf.validator import ValidatorUnavailable, validate
+from pipeline.gltf.validator import validate
 from tests.builders import skinned_strip
-
-
-@pytest.fixture(scope="module")
-def validator_ready():
-    from pipeline.gltf.validator import ensure_validator
-
-    try:
-        ensure_validator()
-    except ValidatorUnavailable as e:
-        pytest.skip(f"Khronos glTF validator unavailable: {e}")
 
 
 def _errors(report):

@@ -7,7 +7,7 @@ from pipeline.gltf import io as gltf_io
 from pipeline.gltf.asset import Material
 from pipeline.gltf.images import has_alpha
 from pipeline.gltf.stats import totals
-from pipeline.gltf.validator import ValidatorUnavailable, validate
+from pipeline.gltf.validator import validate
 from pipeline.gltf.writer import MeshEncoding
 from pipeline.ops import encode_textures
 from pipeline.ops.base import OpContext
@@ -106,15 +106,6 @@ def test_recipe_step_parses_and_bad_values_are_located():
     with pytest.raises(InputError, match=r"steps\[0\] \(encode_textures\)\.quality"):
         parse_recipe({"input": "x.glb", "steps": [{"op": "encode_textures", "quality": 0}]})
 
-
-@pytest.fixture(scope="module")
-def validator_ready():
-    from pipeline.gltf.validator import ensure_validator
-
-    try:
-        ensure_validator()
-    except ValidatorUnavailable as e:
-        pytest.skip(f"Khronos glTF validator unavailable: {e}")
 
 
 @pytest.mark.parametrize("kw", [{}, {"fallback": True}, {"format": "webp"}], ids=["ktx2", "ktx2+fallback", "webp"])
