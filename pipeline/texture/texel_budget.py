@@ -24,6 +24,10 @@ a level) until all atlases (power-of-two sizes, :func:`pipeline.texture.atlas.ca
 fit the budget.  Then space that power-of-two rounding left is spent back on the
 reductions that cost most, while everything still fits.
 
+A pattern repeated over many tiles (a knit) cannot repeat inside an atlas and must be
+baked out; :func:`tile_or_bake` tells ``merge`` when keeping its own tile (one draw call
+more) costs fewer texels than baking it at the density the views resolve on it.
+
 Memory is counted as :mod:`pipeline.gltf.stats` counts ``texture_mb``: RGBA8 with a full
 mip chain (4 bytes x 4/3 per texel), per slot; maps holding only constants per chart
 are stored at ``1 / constant_map_factor`` of the size.
