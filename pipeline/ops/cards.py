@@ -71,6 +71,11 @@ class Options(StepOptions):
     supersample: int = Field(3, ge=1, le=8, description="Rays per texel per axis (supersample**2 per texel, each cast both ways). Default 3.")
     alpha_mode: Literal["MASK", "BLEND"] | None = Field(None, description="Material alphaMode of the cards. Default: eyelashes BLEND, teeth and strip MASK.")
     alpha_cutoff: float = Field(0.5, gt=0, lt=1, description="alphaCutoff for MASK. Default 0.5.")
+    double_sided: bool | None = Field(
+        None,
+        description="Material doubleSided. Default: MASK cards double-sided, BLEND cards single-sided (clients such as three.js draw a "
+        "double-sided blended material in two passes, back faces first; lash cards face out, so their back faces show only edge-on).",
+    )
     margin: float = Field(0.08, ge=0, le=0.5, description="Extra card extent on each side, as a fraction of the fitted extent, so no lash tip falls off. Default 0.08.")
     ray_distance: float | None = Field(None, gt=0, description="How far bake rays travel each way from a card, in metres. Default: from the spread of the source about each card.")
     offset: float = Field(
@@ -318,7 +323,7 @@ def card_submesh(asset: Asset, sm: SubMesh, options: Options, world: np.ndarray 
             roughness_factor=float(old.roughness_factor),
             alpha_mode=alpha_mode,
             alpha_cutoff=options.alpha_cutoff,
-            double_sided=True,
+            double_sided=alpha_mode != "BLEND" if options.double_sided is None else options.double_sided,
         )
     )
     new = Primitive(

@@ -148,8 +148,9 @@ class Options(StepOptions, Salience):
     rigid_attach: bool = Field(True, description="Weight non-skinned parts under a joint (glasses, hats) rigidly to that joint and merge them with the skinned parts. Default true.")
     alpha_double_sided: bool = Field(
         True,
-        description="Merge MASK and BLEND parts as double-sided: alpha parts are thin cards or shells (brows, lashes, hair) whose back faces are hidden "
-        "or wanted, so one draw call per alpha mode instead of two. Opaque parts keep their culling. Default true.",
+        description="Merge MASK parts as double-sided: they are thin cards or shells (brows, teeth cards, hair) whose back faces are hidden "
+        "or wanted, so one draw call instead of two. BLEND parts keep their own sidedness, since clients such as three.js draw a double-sided "
+        "blended material in two passes; opaque parts keep their culling. Default true.",
     )
     mesh_name: str = Field("Merged", description="Name of the merged mesh and node (the static one gets `_static`). Default `Merged`.")
 
@@ -529,7 +530,7 @@ def group_parts(parts: list[Part], by_material: bool, alpha_double_sided: bool) 
     by_material : bool
         Also split by material index (``atlas = false``).
     alpha_double_sided : bool
-        Treat MASK and BLEND parts as double-sided (one draw per alpha mode).
+        Treat MASK parts as double-sided (one draw per cutoff); BLEND parts keep their sidedness.
 
     Returns
     -------
@@ -545,7 +546,7 @@ def group_parts(parts: list[Part], by_material: bool, alpha_double_sided: bool) 
 def _state_key(part: Part, skinned: bool, by_material: bool, alpha_double_sided: bool) -> tuple:
     """``(alpha mode, MASK cutoff, double-sided, skinned, extension names[, material])``."""
     m = part.material
-    ds = bool(m.double_sided) or (alpha_double_sided and m.alpha_mode in ("MASK", "BLEND"))
+    ds = bool(m.double_sided) or (alpha_double_sided and m.alpha_mode == "MASK")
     key = (m.alpha_mode, round(float(m.alpha_cutoff), 4) if m.alpha_mode == "MASK" else None, ds, skinned, tuple(sorted(m.extensions)))
     return key + ((part.material_index,) if by_material else ())
 

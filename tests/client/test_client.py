@@ -57,8 +57,6 @@ def test_triangles_and_calls_match_inspect(loaded):
 
 
 @pytest.mark.client
-@pytest.mark.xfail(strict=True, reason="merge keeps lashes/brows in one double-sided BLEND material, which three.js draws "
-                   "in two passes: one call more than the recipe's budget (a single-sided or MASK lash merge would fix it; issue 16)")
 def test_draw_calls_within_the_recipe_budget(loaded):
     info, report, _ = loaded
     limit = next(r["limit"] for r in report["budget"] if r["metric"] == "draw_calls" and not r["part"])

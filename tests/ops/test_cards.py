@@ -125,7 +125,7 @@ def test_lash_material_texture_and_alpha(carded_lashes):
     _, a, _ = carded_lashes
     prim = _card_prim(a)
     mat = a.materials[prim.material]
-    assert mat.alpha_mode == "BLEND" and mat.double_sided
+    assert mat.alpha_mode == "BLEND" and not mat.double_sided  # one pass in clients that sort back faces first
     img = a.images[a.textures[mat.base_color_texture.index].source]
     assert img.size() == (256, 256)
     rgba = decode_rgba(img.data)

@@ -379,6 +379,22 @@ def test_alpha_parts_merge_as_double_sided_unless_disabled():
     assert len(b.submeshes()) == 2
 
 
+def test_blend_parts_keep_their_sidedness():
+    """A single-sided BLEND card is not made double-sided: clients draw those in two passes."""
+    from pipeline.gltf.asset import Material
+    from pipeline.ops import merge
+    from pipeline.ops.base import OpContext
+    from tests.builders import box_asset
+
+    a = box_asset(n_boxes=3)
+    a.materials[0] = Material(name="lash", alpha_mode="BLEND", double_sided=False)
+    a.materials[1] = Material(name="lash2", alpha_mode="BLEND", double_sided=False)
+    a.materials[2] = Material(name="veil", alpha_mode="BLEND", double_sided=True)
+    merge.run(a, a.submeshes(), merge.Options(op="merge"), OpContext())
+    sides = sorted(a.materials[a.primitive(sm).material].double_sided for sm in a.submeshes())
+    assert sides == [False, True]  # the two single-sided cards merged, the double-sided veil apart
+
+
 def test_factor_only_roughness_map_is_small_next_to_a_full_size_occlusion_map(tmp_path):
     """Per-part roughness constants go in a 1/8-size map; a textured occlusion map stays full size (no ORM packing)."""
     from pipeline.gltf.images import image_size
