@@ -13,13 +13,14 @@ which is how the paper states its head-region goal (under 30% of all polygons).
 from __future__ import annotations
 
 import difflib
-from typing import Any
+from typing import Any, Literal
 from xml.sax.saxutils import escape
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pipeline.errors import InputError
 from pipeline.gltf.asset import Asset
+from pipeline.gltf.roles import head_region_mask
 from pipeline.gltf.select import names_match, select
 from pipeline.gltf.stats import totals
 
@@ -96,11 +97,25 @@ class Limits(BaseModel):
 
 
 class PartBudget(Limits):
-    """Limits for the sub-meshes a selector picks (``[budget.parts.<name>]``)."""
+    """Limits for the sub-meshes a selector picks, or for a region of the skeleton (``[budget.parts.<name>]``)."""
 
-    select: list[str] = Field(description="Sub-mesh selectors (see pipeline.gltf.select).")
+    select: list[str] = Field(default_factory=list, description="Sub-mesh selectors (see pipeline.gltf.select).")
     exclude: list[str] = Field(default_factory=list)
+    region: Literal["head"] | None = Field(
+        None,
+        description="Instead of selectors: `head` counts the triangles above the lowest neck joint at rest or following the neck, head, "
+        "jaw or eye joints most (pipeline.gltf.roles.head_region_mask), whatever part they are in. Triangle limits only.",
+    )
     allow_empty: bool = Field(False, description="A part matching nothing counts as 0 instead of an error.")
+
+    @model_validator(mode="after")
+    def _one_definition(self):
+        if bool(self.select) == (self.region is not None):
+            raise ValueError("give either `select` or `region`")
+        other = [m for m in LIMIT_METRICS if m != "triangles" and getattr(self, m, None) is not None]
+        if self.region is not None and other:
+            raise ValueError(f"a `region` part takes triangle limits only, not {', '.join(other)}")
+        return self
 
 
 class BudgetSpec(Limits):
@@ -138,6 +153,9 @@ def check(asset: Asset, spec: BudgetSpec, source: str = "recipe") -> list[dict]:
         if metric in limits and limits[metric] is not None:
             rows.append(_row(metric, None, limits[metric], whole[metric]))
     for name, part in parts.items():
+        if part.region is not None:
+            rows += _region_rows(asset, name, part, whole["triangles"], source)
+            continue
         subs = select(asset, part.select, part.exclude, allow_empty=True, source=source, place=f"budget.parts.{name}.select")
         merged = merged_part_triangles(asset, part.select, part.exclude, skip=subs)
         if not subs and not merged and not part.allow_empty:
@@ -151,6 +169,21 @@ def check(asset: Asset, spec: BudgetSpec, source: str = "recipe") -> list[dict]:
         if part.triangles_fraction is not None:
             frac = t["triangles"] / whole["triangles"] if whole["triangles"] else 0.0
             rows.append(_row("triangles_fraction", name, part.triangles_fraction, round(frac, 4)))
+    return rows
+
+
+def _region_rows(asset: Asset, name: str, part: PartBudget, whole: int, source: str) -> list[dict]:
+    """Triangle rows of a skeleton-defined part; an avatar without a neck joint is bad input unless ``allow_empty``."""
+    world = asset.world_matrices()
+    masks = [head_region_mask(asset, sm, world) for sm in asset.submeshes()]
+    if any(m is None for m in masks):
+        if not part.allow_empty:
+            raise InputError(source, f"budget.parts.{name}.region", "no neck joint on this avatar to find the head by")
+        masks = []
+    n = int(sum(int(m.sum()) for m in masks))
+    rows = [_row("triangles", name, part.triangles, n)] if part.triangles is not None else []
+    if part.triangles_fraction is not None:
+        rows.append(_row("triangles_fraction", name, part.triangles_fraction, round(n / whole, 4) if whole else 0.0))
     return rows
 
 

@@ -183,6 +183,43 @@ def _rest_points(asset: Asset, sm: SubMesh, world: np.ndarray) -> tuple[np.ndarr
     return np.einsum("nij,nj->ni", m[:, :3, :3], p) + m[:, :3, 3], np.asarray(s.joints)[dom]
 
 
+def neck_joints(asset: Asset) -> list[int]:
+    """Nodes named as a neck joint (``neck``, ``Neck``, ``neck01``, VRoid ``J_Bip_C_Neck``)."""
+    return [i for i, n in enumerate(asset.nodes) if n.name and _NECK_JOINT.search(n.name)]
+
+
+def head_region_mask(asset: Asset, sm: SubMesh, world: np.ndarray | None = None) -> np.ndarray | None:
+    """Per triangle: does it belong to the head as a viewer sees it?  None without a neck joint.
+
+    Counted by the skeleton, not by part names, so that nothing escapes by being named
+    otherwise (the eyes, a fringe merged into the body): a triangle is in the head when
+    its centroid at rest lies above the lowest neck joint, or when at least two of its
+    vertices follow the neck or a joint below it (head, jaw, eyes) most.
+    """
+    necks = neck_joints(asset)
+    if not necks:
+        return None
+    world = asset.world_matrices() if world is None else world
+    tris = asset.primitive(sm).triangles()
+    pts, dom = _rest_points(asset, sm, world)
+    if len(tris) == 0:
+        return np.zeros(0, bool)
+    inside = pts[tris].mean(axis=1)[:, 1] > min(world[i][1, 3] for i in necks)
+    if dom is not None:
+        inside |= np.isin(dom[tris], sorted(_subtree(asset, necks))).sum(axis=1) >= 2
+    return inside
+
+
+def _subtree(asset: Asset, roots: list[int]) -> set[int]:
+    out, stack = set(), list(roots)
+    while stack:
+        n = stack.pop()
+        if n not in out:
+            out.add(n)
+            stack.extend(asset.nodes[n].children or [])
+    return out
+
+
 def _shells(points: np.ndarray, tris: np.ndarray) -> np.ndarray:
     """Bounding-box extents of each connected shell of a triangle list."""
     from scipy.sparse import coo_matrix  # only parts whose names say nothing need it

@@ -29,6 +29,7 @@ from pipeline.errors import InputError
 from pipeline.files import atomic_write, check_output_dir, check_output_file
 from pipeline.gltf import io as gltf_io
 from pipeline.gltf.references import keep_references
+from pipeline.gltf.roles import neck_joints
 from pipeline.gltf.select import select
 from pipeline.gltf.stats import measure, totals
 from pipeline.ops import load_ops
@@ -82,7 +83,10 @@ def _preflight(rec, asset, src: str) -> None:
             break
     if rec.budget is not None:
         for name, part in resolve_budget(rec.budget, src)[1].items():
-            select(asset, part.select, part.exclude, allow_empty=part.allow_empty, source=src, place=f"budget.parts.{name}.select")
+            if part.region is None:
+                select(asset, part.select, part.exclude, allow_empty=part.allow_empty, source=src, place=f"budget.parts.{name}.select")
+            elif not part.allow_empty and not neck_joints(asset):
+                raise InputError(src, f"budget.parts.{name}.region", "no neck joint on this avatar to find the head by (set allow_empty = true to count 0)")
 
 
 def _run(recipe_path, out_dir, staging: Path, *, quiet: bool, progress: bool, mesh: str | None) -> tuple[int, dict, Path]:

@@ -58,3 +58,28 @@ def test_vrchat_presets_count_texture_memory_as_vrchat_does():
     rows = {r["metric"]: r for r in check(a, BudgetSpec(preset="vrchat-mobile-good"))}
     assert "vrchat_mobile_texture_mb" in rows and "texture_mb" not in rows
     assert rows["vrchat_mobile_texture_mb"]["limit"] == 18
+
+
+def test_head_region_by_skeleton_counts_what_sits_above_the_neck(reference_path):
+    """Eyes and hair count whatever their names; hands and legs do not."""
+    from pipeline.gltf import io as gltf_io
+    from pipeline.gltf.roles import head_region_mask
+
+    a = gltf_io.load(reference_path)
+    by_name = {sm.name: head_region_mask(a, sm) for sm in a.submeshes()}
+    assert by_name["Eyes"].all() and by_name["Hair"].all() and by_name["Teeth"].all()
+    assert not by_name["Hand.L"].any() and not by_name["Hand.R"].any()
+    assert 0 < by_name["Body"].mean() < 0.5  # the neck of the body mesh, not its legs
+    (row,) = check(a, BudgetSpec(parts={"head": {"region": "head", "triangles_fraction": 0.9}}))
+    total = sum(a.primitive(sm).triangle_count for sm in a.submeshes())
+    assert row["actual"] == round(sum(int(m.sum()) for m in by_name.values()) / total, 4) and row["ok"]
+
+
+def test_head_region_needs_a_neck_and_takes_triangle_limits_only():
+    with pytest.raises(InputError, match="no neck joint"):
+        check(box_asset(), BudgetSpec(parts={"head": {"region": "head", "triangles": 10}}))
+    assert check(box_asset(), BudgetSpec(parts={"head": {"region": "head", "triangles": 10, "allow_empty": True}}))[0]["actual"] == 0
+    with pytest.raises(ValueError, match="either"):
+        BudgetSpec(parts={"head": {"region": "head", "select": ["*"], "triangles": 10}})
+    with pytest.raises(ValueError, match="triangle limits only"):
+        BudgetSpec(parts={"head": {"region": "head", "bones": 10}})

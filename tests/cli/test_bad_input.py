@@ -179,3 +179,15 @@ def test_failing_step_leaves_no_output(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "steps[0] (fit_budget)" in err and "fit_budget:" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_head_region_budget_on_an_avatar_without_a_neck_fails_before_any_step(tmp_path, capsys):
+    from tests.builders import box_asset
+
+    gltf_io.save(box_asset(n_boxes=2), tmp_path / "in.glb")
+    r = tmp_path / "r.toml"
+    r.write_text('input = "in.glb"\n[[steps]]\nop = "remove"\nselect = ["Box0"]\n[budget.parts.head]\nregion = "head"\ntriangles_fraction = 0.3\n')
+    assert main(["run", str(r), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "budget.parts.head.region" in err and "no neck joint" in err
+    assert not (tmp_path / "out").exists()
