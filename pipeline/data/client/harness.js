@@ -26,7 +26,8 @@ async function bytesOf(url) {
 
 // Experiments on a loaded model, to find what its frame time depends on: single_pass draws
 // double-sided BLEND in one pass (three.js's forceSinglePass); max_texture downsizes every texture;
-// no_morphs drops morph targets (three.js then compiles its shaders without them).
+// no_morphs drops morph targets (three.js then compiles its shaders without them).  Compressed
+// (KTX2) textures hold transcoded mips, not a drawable image: max_texture leaves them as they are.
 function tweak(gltf, { single_pass = false, max_texture = 0, no_morphs = false } = {}) {
   const seen = new Set();
   gltf.scene.traverse((o) => {
@@ -40,7 +41,7 @@ function tweak(gltf, { single_pass = false, max_texture = 0, no_morphs = false }
       if (single_pass) m.forceSinglePass = true;
       for (const k of ['map', 'normalMap', 'roughnessMap', 'metalnessMap', 'emissiveMap', 'aoMap']) {
         const t = m[k];
-        if (!max_texture || !t || !t.image || seen.has(t)) continue;
+        if (!max_texture || !t || !t.image || t.isCompressedTexture || seen.has(t)) continue;
         seen.add(t);
         const f = max_texture / Math.max(t.image.width, t.image.height);
         if (f >= 1) continue;
