@@ -5,7 +5,10 @@ avatar has a draw call per sub-mesh (eyes, lashes, teeth, hair, clothes ...).  T
 merges the selected sub-meshes into one primitive per *render state*: alpha mode (and
 cutoff for MASK), double-sidedness, skinned or not (and the set of material extension
 names, since e.g. an unlit material cannot share a shader with a lit one).  Different
-materials are reconciled by a texture atlas (:mod:`pipeline.texture.atlas`).
+materials are reconciled by a texture atlas (:mod:`pipeline.texture.atlas`), and all
+atlases share one texture budget, by default the recipe input's texture memory, spent
+where the validation views would lose most (:mod:`pipeline.texture.texel_budget`); a
+pattern repeated over many tiles may keep its own tile instead (``repeating``).
 
 What has to stay right:
 
