@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from pipeline.errors import InputError
 from pipeline.gltf.asset import Asset
-from pipeline.gltf.roles import head_region_mask
+from pipeline.gltf.roles import head_region_mask, neck_joints
 from pipeline.gltf.select import names_match, select
 from pipeline.gltf.stats import totals
 
@@ -153,15 +153,7 @@ def check(asset: Asset, spec: BudgetSpec, source: str = "recipe") -> list[dict]:
         if metric in limits and limits[metric] is not None:
             rows.append(_row(metric, None, limits[metric], whole[metric]))
     for name, part in parts.items():
-        if part.region is not None:
-            rows += _region_rows(asset, name, part, whole["triangles"], source)
-            continue
-        subs = select(asset, part.select, part.exclude, allow_empty=True, source=source, place=f"budget.parts.{name}.select")
-        merged = merged_part_triangles(asset, part.select, part.exclude, skip=subs)
-        if not subs and not merged and not part.allow_empty:
-            select(asset, part.select, part.exclude, source=source, place=f"budget.parts.{name}.select")  # raises, naming the closest
-        t = totals(asset, subs)
-        t["triangles"] += merged
+        t = _region_totals(asset, name, part, source) if part.region is not None else _selected_totals(asset, name, part, source)
         for metric in LIMIT_METRICS:
             lim = getattr(part, metric)
             if lim is not None:
@@ -172,19 +164,25 @@ def check(asset: Asset, spec: BudgetSpec, source: str = "recipe") -> list[dict]:
     return rows
 
 
-def _region_rows(asset: Asset, name: str, part: PartBudget, whole: int, source: str) -> list[dict]:
-    """Triangle rows of a skeleton-defined part; an avatar without a neck joint is bad input unless ``allow_empty``."""
-    world = asset.world_matrices()
-    masks = [head_region_mask(asset, sm, world) for sm in asset.submeshes()]
-    if any(m is None for m in masks):
+def _selected_totals(asset: Asset, name: str, part: PartBudget, source: str) -> dict:
+    """Totals of the parts the selectors pick, sources inside merged primitives included."""
+    subs = select(asset, part.select, part.exclude, allow_empty=True, source=source, place=f"budget.parts.{name}.select")
+    merged = merged_part_triangles(asset, part.select, part.exclude, skip=subs)
+    if not subs and not merged and not part.allow_empty:
+        select(asset, part.select, part.exclude, source=source, place=f"budget.parts.{name}.select")  # raises, naming the closest
+    t = totals(asset, subs)
+    t["triangles"] += merged
+    return t
+
+
+def _region_totals(asset: Asset, name: str, part: PartBudget, source: str) -> dict:
+    """``{"triangles"}`` of a skeleton-defined part (a region takes triangle limits only); no neck joint is bad input unless ``allow_empty``."""
+    if not neck_joints(asset):
         if not part.allow_empty:
             raise InputError(source, f"budget.parts.{name}.region", "no neck joint on this avatar to find the head by")
-        masks = []
-    n = int(sum(int(m.sum()) for m in masks))
-    rows = [_row("triangles", name, part.triangles, n)] if part.triangles is not None else []
-    if part.triangles_fraction is not None:
-        rows.append(_row("triangles_fraction", name, part.triangles_fraction, round(n / whole, 4) if whole else 0.0))
-    return rows
+        return {"triangles": 0}
+    world = asset.world_matrices()
+    return {"triangles": int(sum(int(head_region_mask(asset, sm, world).sum()) for sm in asset.submeshes()))}
 
 
 def merged_part_triangles(asset: Asset, selectors: list[str], exclude: list[str], skip) -> int:

@@ -57,6 +57,7 @@ from pipeline.gltf.asset import (
     Texture,
     TextureRef,
 )
+from pipeline.gltf.extensions import ext_meshopt_compression
 from pipeline.gltf.extensions import khr_texture_transform as tt
 from pipeline.gltf.extensions.khr_materials import texture_infos
 from pipeline.gltf.references import pinned_materials
@@ -599,11 +600,12 @@ def build_atlases(
     for key, idxs in groups.items():
         by_alpha.setdefault(_atlas_key(key), []).extend(idxs)
     by_alpha = {k: sorted(v) for k, v in by_alpha.items()}
-    budget = _budget_bytes(asset, parts, options, ctx or OpContext())
+    ctx = ctx or OpContext()
+    budget = _budget_bytes(asset, parts, options, ctx)
     if seen is None:
-        seen = seen_pixels(asset, [p.sm for p in parts], options, ctx or OpContext()) if budget is not None else {}
+        seen = seen_pixels(asset, [p.sm for p in parts], options, ctx) if budget is not None else {}
     planned = {akey: _plan_atlas(asset, [parts[i] for i in idxs], opt, seen) for akey, idxs in by_alpha.items()}
-    layouts, report = _budget_layouts(planned, budget, options, ctx or OpContext())
+    layouts, report = _budget_layouts(planned, budget, options, ctx)
     atlases = {}
     for akey, idxs in by_alpha.items():
         atlas = atl.finish_atlas(asset, planned[akey], layouts.get(akey))
@@ -630,9 +632,9 @@ def _budget_bytes(asset: Asset, parts: list[Part], options: Options, ctx: OpCont
 
 def seen_pixels(asset: Asset, subs: list[SubMesh], options: Options, ctx: OpContext) -> dict[tuple, tuple[tuple[float, float], ...]]:
     """Per part and (pose, view): importance-weighted visible pixels and the share of its surface in view."""
-    views = list(options.views or ctx.views or DEFAULT_VIEWS)
+    views, poses = _where_seen(options, ctx)
     per_pose = []
-    for i, spec in enumerate(options.poses or ctx.poses or ["rest"]):
+    for i, spec in enumerate(poses):
         try:
             world, morphs = resolve_pose_spec(asset, spec, place=f"merge.poses[{i}]", bone_map=ctx.bone_map)
         except PoseUnavailable:
@@ -644,6 +646,11 @@ def seen_pixels(asset: Asset, subs: list[SubMesh], options: Options, ctx: OpCont
     zoom = (ctx.view_size or DEFAULT_VIEW_SIZE) ** 2 / options.coverage_size**2
     imp = {sm.key: zoom * options.importance_of(sm, role[sm.key].role) for sm in subs}
     return {sm.key: tuple((imp[sm.key] * c.get(sm.name, 0), a.get(sm.name, 0.0)) for c, a in per_pose) for sm in subs}
+
+
+def _where_seen(options: Options, ctx: OpContext) -> tuple[list[str], list[str]]:
+    """The views and poses coverage is measured in: the step's, else the recipe's validation ones, else the defaults."""
+    return list(options.views or ctx.views or DEFAULT_VIEWS), list(options.poses or ctx.poses or ["rest"])
 
 
 def _plan_atlas(asset: Asset, aparts: list[Part], opt: atl.AtlasOptions, seen: dict) -> atl.PlannedAtlas:
@@ -667,13 +674,8 @@ def _budget_layouts(planned: dict, budget: float | None, options: Options, ctx: 
         lays, used, within = texel_budget.allocate([planned[k] for k in keys], budget)
     except atl.AtlasError as e:
         raise OpError(f"merge: {e}") from None
-    report = {
-        "budget_mb": round(budget / 2**20, 3),
-        "atlases_mb": round(used / 2**20, 3),
-        "within": within,
-        "views": list(options.views or ctx.views or DEFAULT_VIEWS),
-        "poses": list(options.poses or ctx.poses or ["rest"]),
-    }
+    views, poses = _where_seen(options, ctx)
+    report = {"budget_mb": round(budget / 2**20, 3), "atlases_mb": round(used / 2**20, 3), "within": within, "views": views, "poses": poses}
     if not within:
         report["warnings"] = [f"texture budget {budget / 2**20:.2f} MiB not met: the atlases need {used / 2**20:.2f} MiB at the smallest density"]
     return dict(zip(keys, lays)), report
@@ -808,19 +810,12 @@ def _cache_ordered(p: Part) -> np.ndarray:
     inside the parts of a part merged before), so ``merged_from`` ranges hold; under
     BLEND the order is the draw order and is kept.
     """
-    import meshoptimizer
-
-    tris = np.array(p.triangles, np.uint32).reshape(-1, 3)
+    tris = np.asarray(p.triangles, np.uint32).reshape(-1, 3)
     if p.material.alpha_mode == "BLEND" or not len(tris):
         return tris
     nested = [(int(r.get("first_triangle", 0)), int(r.get("triangles", 0))) for r in p.prim.extras.get("merged_from") or [] if isinstance(r, dict)]
     ranges = nested if nested and sum(c for _, c in nested) == len(tris) else [(0, len(tris))]  # a merged part's own parts stay whole
-    for first, count in ranges:
-        part = np.ascontiguousarray(tris[first : first + count].reshape(-1))
-        out = np.zeros_like(part)
-        meshoptimizer.optimize_vertex_cache(out, part, len(part), len(p.attrs["POSITION"]))
-        tris[first : first + count] = out.reshape(-1, 3)
-    return tris
+    return ext_meshopt_compression.cache_order(tris, len(p.attrs["POSITION"]), ranges).reshape(-1, 3)
 
 
 def _concat_attributes(gparts: list[Part]) -> dict[str, np.ndarray]:

@@ -147,7 +147,8 @@ class Atlas:
 
 
 # ------------------------------------------------------------------- UV helpers
-def _apply(m: np.ndarray, uv: np.ndarray) -> np.ndarray:
+def apply_uv_matrix(m: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """UVs through a texture-transform matrix (:func:`khr_texture_transform.matrix`)."""
     return uv @ m[:2, :2].T + m[:2, 2]
 
 
@@ -821,7 +822,7 @@ def _layout_uv_split_seams(plan: _Plan, pi: int, lref: TextureRef, raw: np.ndarr
     the plan holds the split part, and ``seam`` records its source vertices.
     """
     part = plan.parts[pi]
-    luv = _apply(tt.matrix(lref), raw.astype(np.float64))
+    luv = apply_uv_matrix(tt.matrix(lref), raw.astype(np.float64))
     seam_vmap, seam_tris, luv = unwrap_seams(luv, part.triangles, part.positions, cache.wrap(lref.index))
     if seam_vmap is not None:
         # the part's vertices from here on: seam vertices duplicated, one copy a tile over
@@ -1221,7 +1222,7 @@ def _fill_rect(images, ch: _Chart, parts, texel_uv: np.ndarray, rect, asset: Ass
             continue
         src = cache.for_density(ref.index, s)
         ws, wt = cache.wrap(ref.index)
-        suv = _apply(tt.matrix(ref) @ inv, texel_uv)
+        suv = apply_uv_matrix(tt.matrix(ref) @ inv, texel_uv)
         vals = _apply_factors(slot, m, ref, sample_bilinear(src, suv, ws, wt))
         img[ry : ry + rh, rx : rx + rw] = vals.reshape(rh, rw, 4)
 

@@ -104,15 +104,15 @@ def _part_area(part: atl.AtlasPart) -> float:
 def chart_need(planned: atl.PlannedAtlas, ch) -> _Need:
     """Pixels, resolved scale and detail curve of one scalable chart."""
     parts = [planned.parts[pi] for pi in ch.parts]
+    areas = [_part_area(p) for p in parts]
     n = max((len(p.seen) for p in parts), default=0)
     pixels, seen_area = np.zeros(n), np.zeros(n)
-    for p in parts:
+    for p, area in zip(parts, areas):
         if p.seen:
-            area = _part_area(p)
             pixels += [px for px, _ in p.seen]
             seen_area += [a * area for _, a in p.seen]
     texels = max(ch.content[0] * ch.content[1], 1.0)
-    total_area = sum(_part_area(p) for p in parts) or 1.0
+    total_area = sum(areas) or 1.0
     # texels on the seen surface at scale 1, and the scale at which the view resolves them
     s_view = np.sqrt(pixels / np.maximum(texels * seen_area / total_area, 1e-9))
     img = _chart_image(planned, ch)
@@ -122,8 +122,7 @@ def chart_need(planned: atl.PlannedAtlas, ch) -> _Need:
 
 
 def _chart_image(planned: atl.PlannedAtlas, ch) -> np.ndarray | None:
-    m = planned.parts[ch.parts[0]].material
-    ref = m.texture_refs().get("baseColorTexture") or next(iter(m.texture_refs().values()), None)
+    ref = atl.layout_ref(planned.parts[ch.parts[0]].material)
     return None if ref is None else planned.cache.full(ref.index)
 
 
@@ -261,8 +260,7 @@ def tile_or_bake(asset: Asset, sm: SubMesh, seen: tuple[tuple[float, float], ...
     src = None if ref is None else texture_image(asset.textures[ref.index])
     if uv is None or src is None or prim.triangle_count == 0:
         return None
-    mat = tt.matrix(ref)
-    tiles = atl.uv_tiles(np.asarray(uv, np.float64) @ mat[:2, :2].T + mat[:2, 2], prim.triangles())[3]
+    tiles = atl.uv_tiles(atl.apply_uv_matrix(tt.matrix(ref), np.asarray(uv, np.float64)), prim.triangles())[3]
     if tiles <= max_tiles:
         return None
     w, h = asset.images[src].size()

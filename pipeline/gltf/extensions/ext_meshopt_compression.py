@@ -72,6 +72,23 @@ def decode(ext: dict, data: bytes) -> bytes:
     return np.ascontiguousarray(raw).tobytes()
 
 
+def cache_order(indices: np.ndarray, vertex_count: int, ranges: list[tuple[int, int]]) -> np.ndarray:
+    """A copy of ``indices`` with the triangles of each ``(first triangle, count)`` range in vertex-cache order.
+
+    Triangles never leave their range, so ranges that mean something (merged parts) stay
+    whole; triangles outside every range keep their place.
+    """
+    import meshoptimizer
+
+    idx = np.array(indices, dtype=np.uint32).reshape(-1)  # a copy: the caller's indices are not ours to change
+    for first, count in ranges:
+        part = np.ascontiguousarray(idx[3 * first : 3 * (first + count)])
+        out = np.zeros_like(part)
+        meshoptimizer.optimize_vertex_cache(out, part, len(part), vertex_count)
+        idx[3 * first : 3 * (first + count)] = out
+    return idx
+
+
 def vertex_order(indices: np.ndarray, vertex_count: int, ranges: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
     """``(new indices, order)``: triangles reordered for the GPU's vertex cache, vertices by first use.
 
@@ -82,12 +99,7 @@ def vertex_order(indices: np.ndarray, vertex_count: int, ranges: list[tuple[int,
     """
     import meshoptimizer
 
-    idx = np.array(indices, dtype=np.uint32)  # a copy: the asset is not the writer's to change
-    for first, count in ranges:
-        part = np.ascontiguousarray(idx[3 * first : 3 * (first + count)])
-        out = np.zeros_like(part)
-        meshoptimizer.optimize_vertex_cache(out, part, len(part), vertex_count)
-        idx[3 * first : 3 * (first + count)] = out
+    idx = cache_order(indices, vertex_count, ranges)
     remap = np.zeros(vertex_count, np.uint32)
     meshoptimizer.optimize_vertex_fetch_remap(remap, idx, len(idx), vertex_count)
     used = remap != np.iinfo(np.uint32).max
